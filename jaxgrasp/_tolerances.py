@@ -1,0 +1,23 @@
+"""Named numerical tolerances, in one place (as trimesh's constants.py).
+
+All are relative to quantities of order one: wrenches are unit forces with torques divided by
+the torque scale, so every coordinate of a primitive wrench lies in [-1, 1].
+"""
+
+# A barycentric / cone coordinate must exceed this to count as strictly positive. Points closer
+# than this to a hyperplane are on it, hence in neither C1 nor C2 (strictness of force closure).
+CLASSIFY_TOL = 1e-10
+
+# A grasp is force closure when its largest-ball radius exceeds this: the origin must be
+# strictly inside the hull, not on a facet.
+FC_TOL = 1e-12
+
+# A facet of CH(S ∪ {O}) passes through the origin when |offset| is below this.
+ORIGIN_FACET_TOL = 1e-10
+
+# Algorithm 2 accepts a swap only when quality grows by more than this relative amount, so that
+# rounding can never make it cycle between equal grasps.
+IMPROVE_RTOL = 1e-12
+
+# Singular values below this (relative to the largest) mean a wrench set does not span R^6.
+RANK_RTOL = 1e-10

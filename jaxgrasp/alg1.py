@@ -1,0 +1,268 @@
+"""Algorithm 1: force-closure grasps without a force-closure test per iteration.
+
+Each restart draws n-1 random contacts S. A wrench w completes an FC grasp with S exactly when it
+lies in the open cone C2 = -int cone(S). If C2 holds no point of Ω, every point of C1 = cone(S)
+is labelled explored, a random point of Ω - C1 - C2 that is not explored replaces the contact of
+S nearest to it in wrench space, and the search goes on.
+
+Seven frictionless contacts: S is a 6x6 basis, cone coordinates λ = S^-T w come from one inverse,
+and the whole loop runs in JAX (lax.while_loop, vmapped over restarts). Otherwise cone(S) has
+facets that Qhull finds (hull of S ∪ {O}); a jitted kernel classifies every point against them.
+"""
+
+from __future__ import annotations
+
+import functools
+import typing
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy.optimize import linprog
+
+from jaxgrasp import _jax
+from jaxgrasp._tolerances import CLASSIFY_TOL
+from jaxgrasp.contact import ContactModel, object_wrenches
+from jaxgrasp.errors import InputError
+from jaxgrasp.hull import cone_facet_normals, spans_r6
+
+# Status codes, one per restart (inside jit a restart reports, it does not raise).
+FOUND, EXHAUSTED, MAX_ITER, NO_FC_POSSIBLE = 0, 1, 2, 3
+STATUS_NAMES = {FOUND: "found", EXHAUSTED: "exhausted", MAX_ITER: "max_iter",
+                NO_FC_POSSIBLE: "no_fc_possible"}
+_RUNNING = -1
+
+
+class FCResult(typing.NamedTuple):
+    """Algorithm 1 over R restarts of n fingers.
+
+    Attributes:
+      found: (R,) bool, an FC grasp was found.
+      grasps: (R, n) int, the base S plus one completion (seeded choice); -1 where not found.
+      bases: (R, n-1) int, the final S of each restart.
+      completions: list of R int arrays, every point of C2: each completes an FC grasp with S.
+      iterations: (R,) int, replacements made in S (0: the first S had a completion).
+      status: (R,) str, "found", "exhausted" (every point explored), "max_iter" or
+        "no_fc_possible" (the origin is not strictly inside the hull of all of Ω's wrenches).
+    """
+
+    found: np.ndarray
+    grasps: np.ndarray
+    bases: np.ndarray
+    completions: list
+    iterations: np.ndarray
+    status: np.ndarray
+
+
+def restart_keys(seed, first, count):
+    """(count, 2) keys of restarts first .. first+count-1: each depends on (seed, index) only."""
+    base = jax.random.PRNGKey(seed)
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(first, first + count))
+
+
+def _split(key):
+    """A restart's three streams: initial set, replacements, choice of completion."""
+    return jax.random.split(key, 3)
+
+
+def _initial_set(key, n_points, size):
+    return jax.random.choice(_split(key)[0], n_points, (size,), replace=False)
+
+
+def _random_member(key, mask):
+    """A uniformly random index where mask is True (index 0 when none is)."""
+    return jnp.argmax(jnp.where(mask, jax.random.uniform(key, mask.shape), -1.0))
+
+
+def _replace_nearest(base, normal_wrenches, key, candidates):
+    """Swaps the contact of S nearest (in wrench space) to a random candidate for it."""
+    new = _random_member(key, candidates)
+    gap = jnp.linalg.norm(normal_wrenches[base] - normal_wrenches[new], axis=1)
+    return base.at[jnp.argmin(gap)].set(new)
+
+
+class _SimplexState(typing.NamedTuple):
+    base: jax.Array        # (6,) int
+    explored: jax.Array    # (N,) bool
+    c2: jax.Array          # (N,) bool
+    iteration: jax.Array   # () int
+    status: jax.Array      # () int
+
+
+def _simplex_search(wrenches, key, max_iter):
+    """One restart, seven frictionless fingers. wrenches: (N, 6)."""
+    n_points = wrenches.shape[0]
+    step_key = _split(key)[1]
+
+    def classify(base):
+        s = wrenches[base]                                    # rows are the six wrenches
+        inv = jnp.linalg.inv(s)
+        ok = jnp.max(jnp.abs(s @ inv - jnp.eye(6))) < 1e-8   # S spans R^6
+        lam = wrenches @ inv                                   # (N, 6) cone coordinates
+        in_s = jnp.zeros(n_points, bool).at[base].set(True)
+        c1 = ok & jnp.all(lam > -CLASSIFY_TOL, axis=1)
+        c2 = ok & jnp.all(lam < -CLASSIFY_TOL, axis=1) & ~in_s
+        return c1 | in_s, c2
+
+    def body(state):
+        c1, c2 = classify(state.base)
+        explored = state.explored | c1
+        candidates = ~explored
+        found = jnp.any(c2)
+        status = jnp.where(found, FOUND,
+                           jnp.where(~jnp.any(candidates), EXHAUSTED,
+                                     jnp.where(state.iteration >= max_iter, MAX_ITER, _RUNNING)))
+        base = jnp.where(status == _RUNNING,
+                         _replace_nearest(state.base, wrenches,
+                                          jax.random.fold_in(step_key, state.iteration), candidates),
+                         state.base)
+        iteration = state.iteration + (status == _RUNNING).astype(state.iteration.dtype)
+        return _SimplexState(base, explored, c2, iteration, status.astype(state.status.dtype))
+
+    init = _SimplexState(_initial_set(key, n_points, 6), jnp.zeros(n_points, bool),
+                         jnp.zeros(n_points, bool), jnp.zeros((), jnp.int64), jnp.full((), _RUNNING, jnp.int64))
+    final = jax.lax.while_loop(lambda s: s.status == _RUNNING, body, init)
+    return final.base, final.c2, final.iteration, final.status
+
+
+@functools.partial(jax.jit, static_argnums=(0,))
+def _simplex_batch(max_iter, wrenches, keys):
+    return jax.vmap(lambda k: _simplex_search(wrenches, k, max_iter))(keys)
+
+
+@functools.partial(jax.jit, static_argnums=(0,))
+def _classify_cone(all_wrenches, wrenches, normals, base):
+    """Points against cone(S) given its facet normals (F, 6), padded by repetition.
+
+    Returns (c1, c2_any, c2_all), each (N,) bool over contacts: all wrenches in cone(S);
+    any / all wrenches strictly in C2.
+    """
+    del all_wrenches  # static marker of the mode only; shapes key the cache
+    d = jnp.einsum("nmk,fk->nmf", wrenches, normals)
+    in_c2 = jnp.min(d, axis=-1) > CLASSIFY_TOL
+    in_c1 = jnp.max(d, axis=-1) < CLASSIFY_TOL
+    in_s = jnp.zeros(wrenches.shape[0], bool).at[base].set(True)
+    return jnp.all(in_c1, axis=1) | in_s, jnp.any(in_c2, axis=1) & ~in_s, jnp.all(in_c2, axis=1) & ~in_s
+
+
+_replace_jit = jax.jit(_replace_nearest)
+_initial_jit = jax.jit(_initial_set, static_argnums=(1, 2))
+
+
+def _cone_search(table, normal_wrenches, key, size, mode, max_iter):
+    """One restart of the general case on the host: Qhull per iteration, JAX classification."""
+    n_points = table.shape[0]
+    step_key = _split(key)[1]
+    base = np.asarray(_initial_jit(key, n_points, size))
+    explored = np.zeros(n_points, bool)
+    iteration = 0
+    while True:
+        normals = cone_facet_normals(table[base].reshape(-1, 6))
+        in_s = np.zeros(n_points, bool)
+        in_s[base] = True
+        if normals is None:                       # S spans too little: C1 and C2 are empty
+            c1, c2 = in_s, np.zeros(n_points, bool)
+        elif len(normals) == 0:                   # S alone is FC: every point completes it
+            c1, c2 = in_s, ~in_s
+        else:
+            padded = np.resize(normals, (_bucket(len(normals)), 6))
+            c1, c2_any, c2_all = (np.asarray(x) for x in _jax.run(
+                _classify_cone, jnp.asarray(table), jnp.asarray(padded), jnp.asarray(base),
+                static=(True,)))
+            c2 = c2_any if mode == "any" else c2_all
+        explored |= c1
+        if c2.any():
+            return base, c2, iteration, FOUND
+        if explored.all():
+            return base, c2, iteration, EXHAUSTED
+        if iteration >= max_iter:
+            return base, c2, iteration, MAX_ITER
+        base = np.asarray(_replace_jit(jnp.asarray(base), normal_wrenches,
+                                       jax.random.fold_in(step_key, iteration), jnp.asarray(~explored)))
+        iteration += 1
+
+
+def fc_possible(table) -> bool:
+    """Whether the origin is strictly inside the hull of all of Ω's wrenches (N, m, 6).
+
+    Any FC grasp needs it. True exactly when the wrenches span R^6 and strictly positive weights
+    balance them. With λ = μ + t (μ >= 0), maximise t subject to W^T λ = 0, Σλ = 1 (HiGHS).
+    """
+    w = table.reshape(-1, 6)
+    if not spans_r6(w):
+        return False
+    k = len(w)
+    cost = np.zeros(k + 1)
+    cost[-1] = -1.0                                   # variables (μ_1..μ_k, t)
+    a_eq = np.zeros((7, k + 1))
+    a_eq[:6, :k] = w.T
+    a_eq[:6, k] = w.sum(axis=0)
+    a_eq[6, :k] = 1.0
+    a_eq[6, k] = k
+    b_eq = np.zeros(7)
+    b_eq[6] = 1.0
+    res = linprog(cost, A_eq=a_eq, b_eq=b_eq, bounds=[(0, None)] * k + [(None, None)],
+                  method="highs")
+    return bool(res.status == 0 and -res.fun > CLASSIFY_TOL / k)
+
+
+@_jax.x64
+def find_fc_grasps(obj, model: ContactModel, restarts=64, seed=0, mode="any", max_iter=1000,
+                   first_restart=0) -> FCResult:
+    """Algorithm 1 over many random restarts.
+
+    Args:
+      obj: a GraspObject; model: a ContactModel.
+      restarts: R, number of independent restarts.
+      seed: restart i draws from (seed, first_restart + i) only, so it gives the same result
+        alone, in any batch or in chunks.
+      mode: frictional rule for a contact in C2: "any" of its cone-edge wrenches (the paper's)
+        or "all" of them (conservative). The same without friction.
+      max_iter: most replacements in S per restart.
+    Returns:
+      FCResult.
+    """
+    restarts = _check_count(restarts, "restarts")
+    max_iter = _check_count(max_iter, "max_iter", minimum=0)
+    if mode not in ("any", "all"):
+        raise InputError(f"mode must be 'any' or 'all', got {mode!r}")
+    n = model.fingers
+    if obj.n_points < n:
+        raise InputError(f"{n} fingers need at least {n} points, the object has {obj.n_points}")
+    table = object_wrenches(obj, model)
+    keys = restart_keys(int(seed), int(first_restart), restarts)
+    if not fc_possible(table):
+        return _nothing(restarts, n, obj.n_points)
+    if model.simplex:
+        base, c2, iterations, status = (np.asarray(x) for x in _jax.run(
+            _simplex_batch, jnp.asarray(table[:, 0, :]), keys, static=(max_iter,)))
+    else:
+        runs = [_cone_search(table, jnp.asarray(table.mean(axis=1)), keys[r], n - 1, mode, max_iter)
+                for r in range(restarts)]
+        base, c2, iterations, status = (np.array(x) for x in zip(*runs))
+    completions = [np.flatnonzero(row) for row in c2]
+    pick_keys = jax.vmap(lambda k: _split(k)[2])(keys)
+    grasps = np.full((restarts, n), -1, np.int64)
+    for r, found in enumerate(status == FOUND):
+        if found:
+            choice = int(jax.random.randint(pick_keys[r], (), 0, len(completions[r])))
+            grasps[r] = np.append(base[r], completions[r][choice])
+    return FCResult(status == FOUND, grasps, base.astype(np.int64), completions,
+                    iterations.astype(np.int64), np.array([STATUS_NAMES[int(s)] for s in status]))
+
+
+def _nothing(restarts, n, n_points):
+    return FCResult(np.zeros(restarts, bool), np.full((restarts, n), -1, np.int64),
+                    np.full((restarts, n - 1), -1, np.int64),
+                    [np.zeros(0, np.int64) for _ in range(restarts)], np.zeros(restarts, np.int64),
+                    np.array([STATUS_NAMES[NO_FC_POSSIBLE]] * restarts))
+
+
+def _check_count(value, name, minimum=1):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise InputError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _bucket(n):
+    return 1 << max(0, int(np.ceil(np.log2(max(n, 1)))))

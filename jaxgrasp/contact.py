@@ -1,0 +1,127 @@
+"""Contact models and primitive wrenches.
+
+A frictionless contact has one primitive wrench, w = (n, (p - c) x n / ρ). A frictional contact
+(Coulomb, coefficient μ) has m, one per edge of the linearised friction cone:
+s_j = normalise(n + μ (cos θ_j t1 + sin θ_j t2)), θ_j = 2πj/m, w_j = (s_j, (p - c) x s_j / ρ).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxgrasp.errors import InputError
+
+MIN_FINGERS_FRICTIONLESS = 7
+MIN_FINGERS_FRICTIONAL = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactModel:
+    """How fingers touch the object.
+
+    Attributes:
+      fingers: number of contacts n (>= 7 frictionless, >= 3 frictional).
+      mu: Coulomb friction coefficient; 0 for frictionless contacts.
+      cone_edges: m, the sides of the linearised friction cone (ignored when mu == 0).
+    """
+
+    fingers: int = 7
+    mu: float = 0.0
+    cone_edges: int = 8
+
+    def __post_init__(self):
+        for name in ("fingers", "cone_edges"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise InputError(f"{name} must be an integer, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        try:
+            mu = float(self.mu)
+        except (TypeError, ValueError):
+            raise InputError(f"mu must be a number, got {self.mu!r}") from None
+        if not np.isfinite(mu) or mu < 0:
+            raise InputError(f"mu must be a finite number >= 0, got {self.mu!r}")
+        object.__setattr__(self, "mu", mu)
+        if mu > 0 and self.cone_edges < 3:
+            raise InputError(f"cone_edges must be at least 3, got {self.cone_edges}")
+        minimum = MIN_FINGERS_FRICTIONAL if mu > 0 else MIN_FINGERS_FRICTIONLESS
+        if self.fingers < minimum:
+            kind = f"frictional (mu={mu:g})" if mu > 0 else "frictionless"
+            raise InputError(f"a {kind} force-closure grasp needs at least {minimum} fingers, "
+                             f"got {self.fingers}")
+
+    @property
+    def frictional(self) -> bool:
+        return self.mu > 0
+
+    @property
+    def wrenches_per_contact(self) -> int:
+        """m: primitive wrenches per contact (1 without friction)."""
+        return self.cone_edges if self.frictional else 1
+
+    @property
+    def simplex(self) -> bool:
+        """True when a grasp's wrench hull is a 6-simplex (7 frictionless contacts)."""
+        return not self.frictional and self.fingers == MIN_FINGERS_FRICTIONLESS
+
+
+def tangent_basis(normals):
+    """An orthonormal tangent basis (t1, t2) at each normal, with t1 x t2 = n.
+
+    t1 is the normalised cross product of n with the coordinate axis least aligned with it, so
+    the basis is continuous except where that axis changes.
+
+    Args:
+      normals: (..., 3) unit normals.
+    Returns:
+      (t1, t2), each (..., 3).
+    """
+    xp = jnp if isinstance(normals, jax.Array) else np
+    axis = xp.argmin(xp.abs(normals), axis=-1)
+    e = xp.eye(3, dtype=normals.dtype)[axis]
+    t1 = xp.cross(normals, e)
+    t1 = t1 / xp.linalg.norm(t1, axis=-1, keepdims=True)
+    return t1, xp.cross(normals, t1)
+
+
+def edge_directions(normals, model: ContactModel):
+    """Unit force directions of each contact's primitive wrenches.
+
+    Args:
+      normals: (..., 3) inward unit normals.
+    Returns:
+      (..., m, 3): the cone edges s_j (frictional), or the normal itself with m = 1.
+    """
+    xp = jnp if isinstance(normals, jax.Array) else np
+    if not model.frictional:
+        return normals[..., None, :]
+    t1, t2 = tangent_basis(normals)
+    theta = 2 * np.pi * np.arange(model.cone_edges) / model.cone_edges
+    cos, sin = xp.asarray(np.cos(theta)), xp.asarray(np.sin(theta))
+    s = (normals[..., None, :]
+         + model.mu * (cos[:, None] * t1[..., None, :] + sin[:, None] * t2[..., None, :]))
+    return s / xp.linalg.norm(s, axis=-1, keepdims=True)
+
+
+def primitive_wrenches(points, normals, center, torque_scale, model: ContactModel):
+    """All primitive wrenches of each contact.
+
+    Args:
+      points: (..., 3) contact positions; normals: (..., 3) inward unit normals.
+      center: (3,) torque centre; torque_scale: ρ.
+    Returns:
+      (..., m, 6) wrenches (force, torque / ρ).
+    """
+    xp = jnp if isinstance(points, jax.Array) else np
+    s = edge_directions(normals, model)
+    arm = (points - center)[..., None, :]
+    return xp.concatenate([s, xp.cross(arm, s) / torque_scale], axis=-1)
+
+
+def object_wrenches(obj, model: ContactModel):
+    """(N, m, 6) float64: the primitive wrenches of every point of an object (NumPy)."""
+    return primitive_wrenches(obj.points, obj.normals, obj.center, obj.torque_scale, model)

@@ -1,0 +1,225 @@
+"""Objects to grasp: surface points with inward normals, a torque centre and a torque scale.
+
+Host side only (NumPy and trimesh). From a triangle mesh the contact candidates are the
+triangle centroids with the inward face normals, as in the paper.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.resources
+import os
+import warnings
+
+import numpy as np
+
+from jaxgrasp.errors import InputError
+
+BUILTIN_OBJECTS = ("knight", "box")
+
+# The paper's Example 1: a parallelepiped of 1628 triangles. A 19 x 13 x 5 grid of 10 mm cells
+# gives 2 * (19*13 + 13*5 + 19*5) = 814 square cells, two triangles each; like the paper's, it has
+# two large faces that attract most random contacts.
+_BOX_CELLS = (19, 13, 5)
+_BOX_CELL_SIZE = 10.0
+
+
+class CentreWarning(UserWarning):
+    """The torque centre is not the centre of mass (the mesh is not watertight)."""
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class GraspObject:
+    """A discretised object Ω.
+
+    Attributes:
+      points: (N, 3) float64, contact candidates in the object's own frame and units.
+      normals: (N, 3) float64, unit normals pointing into the object.
+      center: (3,) float64, the point torques are taken about.
+      torque_scale: ρ > 0; torques are (p - c) x f / ρ. Default max_i |p_i - c|.
+      source: where the object came from (a path, a built-in name, "points").
+      center_kind: "center of mass", "surface centroid" or "given".
+      mesh: the trimesh.Trimesh it came from, or None for a point cloud.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    center: np.ndarray
+    torque_scale: float
+    source: str
+    center_kind: str
+    mesh: object = None
+
+    @property
+    def n_points(self) -> int:
+        return int(self.points.shape[0])
+
+    @classmethod
+    def from_points(cls, points, normals, center, torque_scale=None, source="points"):
+        """An object from a point cloud with inward normals.
+
+        Args:
+          points: (N, 3) positions.
+          normals: (N, 3) normals pointing into the object; normalised here.
+          center: (3,) torque centre.
+          torque_scale: ρ; default max_i |p_i - center|.
+        """
+        points = _as_xyz(points, "points")
+        normals = _as_xyz(normals, "normals")
+        if normals.shape != points.shape:
+            raise InputError(f"normals have shape {normals.shape}, points {points.shape}: they must match")
+        lengths = np.linalg.norm(normals, axis=1)
+        if np.any(lengths < 1e-12):
+            raise InputError(f"{int(np.sum(lengths < 1e-12))} normals have zero length")
+        center = _as_center(center)
+        return cls(points, normals / lengths[:, None], center,
+                   _torque_scale(points, center, torque_scale), str(source), "given")
+
+    def __repr__(self):
+        return (f"GraspObject(source={self.source!r}, n_points={self.n_points}, "
+                f"center={np.round(self.center, 6).tolist()} ({self.center_kind}), "
+                f"torque_scale={self.torque_scale:.6g})")
+
+
+def load_object(source, center=None, torque_scale=None) -> GraspObject:
+    """Loads an object to grasp.
+
+    Args:
+      source: a mesh path (any format trimesh reads), a trimesh.Trimesh, or a built-in name:
+        "knight" (the 4750-triangle Staunton knight, mm) or "box" (1628 triangles, mm).
+      center: (3,) torque centre; default the centre of mass when the mesh is watertight,
+        otherwise the area-weighted surface centroid (with a CentreWarning).
+      torque_scale: ρ; default max_i |p_i - c|.
+
+    Returns:
+      A GraspObject whose points are the triangle centroids, normals the inward face normals.
+    """
+    import trimesh
+
+    if isinstance(source, trimesh.Trimesh):
+        mesh, name = source.copy(), "trimesh.Trimesh"
+    elif isinstance(source, (str, os.PathLike)):
+        mesh, name = _read_mesh(os.fspath(source))
+    else:
+        raise InputError(f"cannot load an object from a {type(source).__name__}: give a mesh path, "
+                         f"a trimesh.Trimesh or one of {', '.join(BUILTIN_OBJECTS)}")
+    return _from_mesh(mesh, name, center, torque_scale)
+
+
+def box_mesh():
+    """The built-in parallelepiped: 190 x 130 x 50 mm, 1628 triangles, centred at the origin."""
+    import trimesh
+
+    cells = np.array(_BOX_CELLS)
+    half = cells * _BOX_CELL_SIZE / 2
+    vertices, faces = [], []
+    for axis in range(3):
+        u, v = [a for a in range(3) if a != axis]
+        for sign in (-1.0, 1.0):
+            gu = np.linspace(-half[u], half[u], cells[u] + 1)
+            gv = np.linspace(-half[v], half[v], cells[v] + 1)
+            uu, vv = np.meshgrid(gu, gv, indexing="ij")
+            grid = np.zeros(uu.shape + (3,))
+            grid[..., axis], grid[..., u], grid[..., v] = sign * half[axis], uu, vv
+            base = sum(len(x) for x in vertices)
+            vertices.append(grid.reshape(-1, 3))
+            idx = base + np.arange(uu.size).reshape(uu.shape)
+            a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
+            c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+            tri = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+            # (u, v, axis) is right-handed for axis 0 and 2, left-handed for axis 1.
+            outward = (sign > 0) == (axis != 1)
+            faces.append(tri if outward else tri[:, ::-1])
+    return trimesh.Trimesh(np.concatenate(vertices), np.concatenate(faces), process=True)
+
+
+def _read_mesh(path):
+    import trimesh
+
+    if path == "knight":
+        ref = importlib.resources.files("jaxgrasp") / "data" / "knight_4750.stl"
+        with importlib.resources.as_file(ref) as file:
+            return trimesh.load(file, force="mesh"), "knight"
+    if path == "box":
+        return box_mesh(), "box"
+    if not os.path.exists(path):
+        raise InputError(f"no such file: {path} (built-in objects: {', '.join(BUILTIN_OBJECTS)})")
+    if os.path.isdir(path):
+        raise InputError(f"{path} is a directory, not a mesh file")
+    if os.path.getsize(path) == 0:
+        raise InputError(f"{path} is empty")
+    try:
+        with np.errstate(invalid="ignore"):  # trimesh casts NaN texture coordinates
+            mesh = trimesh.load(path, force="mesh")
+    except Exception as err:  # trimesh raises many types for unreadable files
+        raise InputError(f"cannot read {path} as a mesh: {_one_line(err)}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise InputError(f"{path} holds no triangles: it is not a surface mesh")
+    return mesh, path
+
+
+def _from_mesh(mesh, name, center, torque_scale):
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise InputError(f"{name} has NaN or infinite vertex coordinates")
+    # UV seams and split normals duplicate vertices; merged, a closed scan reads as watertight.
+    with np.errstate(invalid="ignore"):
+        mesh.merge_vertices(merge_tex=True, merge_norm=True)
+    areas = mesh.area_faces
+    if len(areas) == 0 or not np.sum(areas) > 0:
+        raise InputError(f"{name} has no surface area")
+    keep = areas > 1e-12 * np.max(areas)  # a zero-area triangle has no normal
+    if not np.all(keep):
+        mesh.update_faces(keep)
+        mesh.remove_unreferenced_vertices()
+    watertight = bool(mesh.is_watertight)
+    if watertight and mesh.volume < 0:
+        mesh.invert()  # inside out: its normals pointed in
+    points = np.asarray(mesh.triangles_center, dtype=np.float64)
+    normals = -np.asarray(mesh.face_normals, dtype=np.float64)
+    if center is not None:
+        c, kind = _as_center(center), "given"
+    elif watertight:
+        c, kind = np.asarray(mesh.center_mass, dtype=np.float64), "center of mass"
+    else:
+        a = mesh.area_faces
+        c, kind = (a @ points) / np.sum(a), "surface centroid"
+        warnings.warn(f"{name} is not watertight, so its centre of mass is undefined: torques are "
+                      f"taken about the area-weighted surface centroid {np.round(c, 6).tolist()}; "
+                      f"pass center= to choose another", CentreWarning, stacklevel=3)
+    return GraspObject(points, normals, c, _torque_scale(points, c, torque_scale), name, kind, mesh)
+
+
+def _as_xyz(array, name):
+    try:
+        array = np.asarray(array, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be an (N, 3) array of numbers") from None
+    if array.ndim != 2 or array.shape[1] != 3 or array.shape[0] == 0:
+        raise InputError(f"{name} must be an (N, 3) array with N >= 1, got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise InputError(f"{name} contain NaN or infinite values")
+    return array
+
+
+def _as_center(center):
+    c = np.asarray(center, dtype=np.float64).reshape(-1)
+    if c.shape != (3,) or not np.all(np.isfinite(c)):
+        raise InputError(f"center must be three finite numbers, got {center!r}")
+    return c
+
+
+def _torque_scale(points, center, torque_scale):
+    if torque_scale is None:
+        rho = float(np.max(np.linalg.norm(points - center, axis=1)))
+        if not rho > 0:
+            raise InputError("every point coincides with the centre: the torque scale would be 0")
+        return rho
+    rho = float(torque_scale)
+    if not (np.isfinite(rho) and rho > 0):
+        raise InputError(f"torque_scale must be a positive number, got {torque_scale!r}")
+    return rho
+
+
+def _one_line(err):
+    text = " ".join(str(err).split()) or type(err).__name__
+    return text[:200]
