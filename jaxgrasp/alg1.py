@@ -24,7 +24,7 @@ from jaxgrasp import _jax
 from jaxgrasp._tolerances import CLASSIFY_TOL
 from jaxgrasp.contact import ContactModel, object_wrenches
 from jaxgrasp.errors import InputError
-from jaxgrasp.hull import cone_facet_normals, spans_r6
+from jaxgrasp.hull import cone_facets, spans_r6
 
 # Status codes, one per restart (inside jit a restart reports, it does not raise).
 FOUND, EXHAUSTED, MAX_ITER, NO_FC_POSSIBLE = 0, 1, 2, 3
@@ -130,19 +130,46 @@ def _simplex_batch(max_iter, wrenches, keys):
     return jax.vmap(lambda k: _simplex_search(wrenches, k, max_iter))(keys)
 
 
-@functools.partial(jax.jit, static_argnums=(0,))
-def _classify_cone(all_wrenches, wrenches, normals, base):
+@jax.jit
+def _classify_cone(wrenches, normals, base):
     """Points against cone(S) given its facet normals (F, 6), padded by repetition.
 
     Returns (c1, c2_any, c2_all), each (N,) bool over contacts: all wrenches in cone(S);
     any / all wrenches strictly in C2.
     """
-    del all_wrenches  # static marker of the mode only; shapes key the cache
     d = jnp.einsum("nmk,fk->nmf", wrenches, normals)
     in_c2 = jnp.min(d, axis=-1) > CLASSIFY_TOL
     in_c1 = jnp.max(d, axis=-1) < CLASSIFY_TOL
     in_s = jnp.zeros(wrenches.shape[0], bool).at[base].set(True)
-    return jnp.all(in_c1, axis=1) | in_s, jnp.any(in_c2, axis=1) & ~in_s, jnp.all(in_c2, axis=1) & ~in_s
+    return (jnp.all(in_c1, axis=1) | in_s, jnp.any(in_c2, axis=1) & ~in_s,
+            jnp.all(in_c2, axis=1) & ~in_s)
+
+
+@jax.jit
+def _classify_flat_cone(wrenches, normals, u, base):
+    """Points against a cone(S) that spans only the hyperplane H0 = u^⊥ (two frictional fingers).
+
+    A contact's wrenches w_i, w_j on opposite sides of H0 combine into z = (-u·w_j) w_i +
+    (u·w_i) w_j in H0. The cone of S and the contact is the cone of S, the z and the wrenches
+    off H0, so the contact completes an FC grasp when it has wrenches on both sides and a z lies
+    in C2 of H0 (mode "any"; "all": every such z does).
+
+    Args:
+      wrenches: (N, m, 6); normals: (F, 6) facets of cone(S) inside H0; u: (6,); base: (k,).
+    Returns:
+      (c1, c2_any, c2_all) as _classify_cone; c1 is S itself (nothing else is ruled out).
+    """
+    side = wrenches @ u                                                     # (N, m)
+    pair = (side[:, :, None] > CLASSIFY_TOL) & (side[:, None, :] < -CLASSIFY_TOL)
+    z = (-side[:, None, :, None] * wrenches[:, :, None, :]
+         + side[:, :, None, None] * wrenches[:, None, :, :])                # (N, m, m, 6)
+    d = jnp.einsum("nijk,fk->nijf", z, normals)
+    scale = jnp.linalg.norm(z, axis=-1)
+    in_c2 = jnp.min(d, axis=-1) > CLASSIFY_TOL * jnp.maximum(scale, 1e-300)
+    in_s = jnp.zeros(wrenches.shape[0], bool).at[base].set(True)
+    any_c2 = jnp.any(pair & in_c2, axis=(1, 2)) & ~in_s
+    all_c2 = any_c2 & jnp.all(~pair | in_c2, axis=(1, 2))
+    return in_s, any_c2, all_c2
 
 
 _replace_jit = jax.jit(_replace_nearest)
@@ -152,23 +179,27 @@ _initial_jit = jax.jit(_initial_set, static_argnums=(1, 2))
 def _cone_search(table, normal_wrenches, key, size, mode, max_iter):
     """One restart of the general case on the host: Qhull per iteration, JAX classification."""
     n_points = table.shape[0]
+    table_j = jnp.asarray(table)
     step_key = _split(key)[1]
     base = np.asarray(_initial_jit(key, n_points, size))
     explored = np.zeros(n_points, bool)
     iteration = 0
     while True:
-        normals = cone_facet_normals(table[base].reshape(-1, 6))
+        facets = cone_facets(table[base].reshape(-1, 6))
         in_s = np.zeros(n_points, bool)
         in_s[base] = True
-        if normals is None:                       # S spans too little: C1 and C2 are empty
+        if facets is None:                        # S spans too little: C1 and C2 are empty
             c1, c2 = in_s, np.zeros(n_points, bool)
-        elif len(normals) == 0:                   # S alone is FC: every point completes it
+        elif len(facets[0]) == 0:                 # S alone is FC: every point completes it
             c1, c2 = in_s, ~in_s
         else:
-            padded = np.resize(normals, (_bucket(len(normals)), 6))
-            c1, c2_any, c2_all = (np.asarray(x) for x in _jax.run(
-                _classify_cone, jnp.asarray(table), jnp.asarray(padded), jnp.asarray(base),
-                static=(True,)))
+            normals, u = facets
+            padded = jnp.asarray(np.resize(normals, (_bucket(len(normals)), 6)))
+            if u is None:
+                out = _jax.run(_classify_cone, table_j, padded, jnp.asarray(base))
+            else:
+                out = _jax.run(_classify_flat_cone, table_j, padded, jnp.asarray(u), jnp.asarray(base))
+            c1, c2_any, c2_all = (np.asarray(x) for x in out)
             c2 = c2_any if mode == "any" else c2_all
         explored |= c1
         if c2.any():

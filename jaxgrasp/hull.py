@@ -12,21 +12,26 @@ from scipy.spatial import ConvexHull, QhullError
 from jaxgrasp._tolerances import FC_TOL, ORIGIN_FACET_TOL, RANK_RTOL
 
 
+def rank(vectors) -> int:
+    """Numerical rank of (k, d) vectors."""
+    if len(vectors) == 0:
+        return 0
+    s = np.linalg.svd(vectors, compute_uv=False)
+    return int(np.sum(s > RANK_RTOL * s[0]))
+
+
 def spans_r6(wrenches) -> bool:
     """True when the (k, 6) wrenches span R^6, the first condition for force closure."""
-    if wrenches.shape[0] < 6:
-        return False
-    s = np.linalg.svd(wrenches, compute_uv=False)
-    return bool(s[5] > RANK_RTOL * s[0])
+    return rank(wrenches) == 6
 
 
 def hull(points):
-    """Qhull of (k, 6) points, or None when they are not full-dimensional.
+    """Qhull of (k, d) points, or None when they are not full-dimensional.
 
     A plain Qhull run first; joggled input ("QJ") when Qhull gives up on a nearly flat set, which
     moves the answer by about 1e-11 relative.
     """
-    if not spans_r6(points - points.mean(axis=0)):
+    if rank(points - points.mean(axis=0)) < points.shape[1]:
         return None
     for options in (None, "QJ"):
         try:
@@ -51,24 +56,37 @@ def largest_ball(wrenches) -> float:
     return q if q > FC_TOL else 0.0
 
 
-def cone_facet_normals(wrenches):
-    """Facet normals of cone(S) = the facets of CH(S ∪ {O}) through the origin.
+def cone_facets(wrenches):
+    """The facets of cone(S): the facets of CH(S ∪ {O}) through the origin.
+
+    Two frictional contacts span only a hyperplane H0 of R^6 (their force subspaces share the
+    line through both points), so cone(S) may be five-dimensional: its facets are then found
+    inside H0.
 
     Args:
       wrenches: (k, 6) the set S.
     Returns:
-      (F, 6) unit normals a_f pointing away from S (a_f·s <= 0 for every s in S): a wrench w is in
-      the opposite cone C2 when a_f·w > 0 for every f. An empty (0, 6) array when the origin is
-      inside CH(S), so every wrench is in C2. None when S does not span R^6 (C2 is empty).
+      (normals, u), or None when S spans less than a hyperplane (C2 is empty).
+      normals: (F, 6) unit, pointing away from S (a_f·s <= 0 for s in S), lying in span(S):
+        a wrench w of span(S) is in C2 = -int cone(S) when a_f·w > 0 for every f. (0, 6) when
+        the origin is inside the hull of S, where every wrench is in C2.
+      u: None when S spans R^6, else (6,) the unit normal of H0.
     """
     s = np.asarray(wrenches, dtype=np.float64)
-    if not spans_r6(s):
+    r = rank(s)
+    if r < 5:
         return None
-    h = hull(np.vstack([s, np.zeros((1, 6))]))
+    if r == 6:
+        basis, u = np.eye(6), None
+    else:
+        _, _, vt = np.linalg.svd(s)
+        basis, u = vt[:5].T, vt[5]                      # (6, 5) orthonormal basis of span(S)
+    local = s @ basis
+    h = hull(np.vstack([local, np.zeros((1, local.shape[1]))]))
     if h is None:
         return None
     through_origin = np.abs(h.equations[:, -1]) < ORIGIN_FACET_TOL
-    return np.ascontiguousarray(h.equations[through_origin, :6])
+    return np.ascontiguousarray(h.equations[through_origin, :-1] @ basis.T), u
 
 
 def closest_facet(h, m):

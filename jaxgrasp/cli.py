@@ -1,0 +1,121 @@
+"""The `jaxgrasp` command: a thin layer over the library.
+
+  jaxgrasp synth MESH|NAME [--fingers 7 --mu 0 --cone-edges 8 --restarts 64 --seed 0 ...] --out result.json
+  jaxgrasp quality MESH|NAME --contacts i1,i2,... [--fingers ... --mu ... --cone-edges ...]
+
+Bad input prints one line, `jaxgrasp: error: ...`, and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+
+from jaxgrasp.errors import InputError
+
+
+def _floats(text, count, name):
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise InputError(f"{name} must be {count} comma-separated numbers, got {text!r}") from None
+    if len(values) != count:
+        raise InputError(f"{name} must be {count} comma-separated numbers, got {text!r}")
+    return values
+
+
+def _ints(text, name):
+    try:
+        return [int(x) for x in text.split(",")]
+    except ValueError:
+        raise InputError(f"{name} must be comma-separated integers, got {text!r}") from None
+
+
+def _parser():
+    parser = argparse.ArgumentParser(
+        prog="jaxgrasp", description="Force-closure grasps on discretised 3-D objects "
+                                     "(Roa & Suárez 2007, Algorithms 1 and 2).")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def object_and_model(p, fingers_help):
+        p.add_argument("object", metavar="MESH|NAME",
+                       help="a mesh file (STL, OBJ, PLY, ...) or a built-in object: knight, box")
+        p.add_argument("--fingers", type=int, default=None, help=fingers_help)
+        p.add_argument("--mu", type=float, default=0.0, help="friction coefficient (0: frictionless)")
+        p.add_argument("--cone-edges", type=int, default=8, help="sides of the linearised friction cone")
+        p.add_argument("--center", default=None, metavar="X,Y,Z",
+                       help="torque centre (default: centre of mass, or surface centroid when not watertight)")
+        p.add_argument("--torque-scale", type=float, default=None, metavar="R",
+                       help="divide torques by R (default: the largest |p - c|)")
+
+    synth = sub.add_parser("synth", help="find FC grasps (Algorithm 1) and improve them (Algorithm 2)")
+    object_and_model(synth, "contacts per grasp (default 7 frictionless, 4 with friction)")
+    synth.add_argument("--restarts", type=int, default=64)
+    synth.add_argument("--seed", type=int, default=0)
+    synth.add_argument("--strategy", choices=("best", "first"), default="best")
+    synth.add_argument("--mode", choices=("any", "all"), default="any",
+                       help="frictional Algorithm 1: a point completes S when any / all of its cone edges do")
+    synth.add_argument("--initial", choices=("random", "best"), default="random",
+                       help="which Algorithm 1 grasp Algorithm 2 starts from")
+    synth.add_argument("--out", default=None, metavar="result.json",
+                       help="write the jaxgrasp.result/1 JSON file here")
+
+    quality = sub.add_parser("quality", help="the largest-ball quality of one grasp")
+    object_and_model(quality, "contacts per grasp (default: the number given to --contacts)")
+    quality.add_argument("--contacts", required=True, metavar="I1,I2,...",
+                         help="indices of the contact points (triangles)")
+    return parser
+
+
+def _setup(args, fingers):
+    import jaxgrasp as jg
+
+    center = None if args.center is None else _floats(args.center, 3, "--center")
+    obj = jg.load_object(args.object, center=center, torque_scale=args.torque_scale)
+    model = jg.ContactModel(fingers=fingers, mu=args.mu, cone_edges=args.cone_edges)
+    return jg, obj, model
+
+
+def _synth(args):
+    fingers = args.fingers if args.fingers is not None else (4 if args.mu > 0 else 7)
+    jg, obj, model = _setup(args, fingers)
+    result = jg.synthesize(obj, model, restarts=args.restarts, seed=args.seed,
+                           initial=args.initial, strategy=args.strategy, mode=args.mode)
+    print(result.summary())
+    if args.out:
+        result.save(args.out)
+        print(f"wrote {args.out}")
+
+
+def _quality(args):
+    contacts = _ints(args.contacts, "--contacts")
+    fingers = args.fingers if args.fingers is not None else len(contacts)
+    jg, obj, model = _setup(args, fingers)
+    q = float(jg.quality(obj, model, contacts))
+    print(f"quality {q:.10g} ({'force closure' if q > 0 else 'not force closure'})")
+
+
+def _warn_one_line(message, category, filename, lineno, file=None, line=None):
+    print(f"jaxgrasp: warning: {message}", file=sys.stderr)
+
+
+def main(argv=None):
+    """Entry point; returns the exit status."""
+    args = _parser().parse_args(argv)
+    warnings.showwarning = _warn_one_line
+    try:
+        {"synth": _synth, "quality": _quality}[args.command](args)
+    except InputError as err:
+        print(f"jaxgrasp: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+def entry():
+    """Console-script entry point."""
+    sys.exit(main())
