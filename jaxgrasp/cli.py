@@ -72,8 +72,14 @@ def _setup(args, fingers):
     import jaxgrasp as jg
 
     center = None if args.center is None else _floats(args.center, 3, "--center")
-    obj = jg.load_object(args.object, center=center, torque_scale=args.torque_scale)
     model = jg.ContactModel(fingers=fingers, mu=args.mu, cone_edges=args.cone_edges)
+    # Warnings wait until the input is known to be good: bad input gets exactly one line.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", jg.CentreWarning)
+        obj = jg.load_object(args.object, center=center, torque_scale=args.torque_scale)
+    for w in caught:
+        if issubclass(w.category, jg.CentreWarning):
+            print(f"jaxgrasp: warning: {w.message}", file=sys.stderr)
     return jg, obj, model
 
 
@@ -96,14 +102,9 @@ def _quality(args):
     print(f"quality {q:.10g} ({'force closure' if q > 0 else 'not force closure'})")
 
 
-def _warn_one_line(message, category, filename, lineno, file=None, line=None):
-    print(f"jaxgrasp: warning: {message}", file=sys.stderr)
-
-
 def main(argv=None):
     """Entry point; returns the exit status."""
     args = _parser().parse_args(argv)
-    warnings.showwarning = _warn_one_line
     try:
         {"synth": _synth, "quality": _quality}[args.command](args)
     except InputError as err:

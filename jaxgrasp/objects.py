@@ -150,7 +150,7 @@ def _read_mesh(path):
         raise InputError(f"{path} is empty")
     try:
         with np.errstate(invalid="ignore"):  # trimesh casts NaN texture coordinates
-            mesh = trimesh.load(path, force="mesh")
+            mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as err:  # trimesh raises many types for unreadable files
         raise InputError(f"cannot read {path} as a mesh: {_one_line(err)}") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
@@ -161,6 +161,8 @@ def _read_mesh(path):
 def _from_mesh(mesh, name, center, torque_scale):
     if not np.all(np.isfinite(mesh.vertices)):
         raise InputError(f"{name} has NaN or infinite vertex coordinates")
+    with np.errstate(invalid="ignore"):
+        mesh.process()
     # UV seams and split normals duplicate vertices; merged, a closed scan reads as watertight.
     with np.errstate(invalid="ignore"):
         mesh.merge_vertices(merge_tex=True, merge_norm=True)

@@ -1,0 +1,106 @@
+"""Algorithm 1: statuses, termination and the no-FC cases (the reference tests check C2)."""
+
+import numpy as np
+import pytest
+
+import jaxgrasp as jg
+
+
+def sphere_cloud(n=400, seed=0):
+    """Exact sphere: every normal passes through the centre, so no torque at all."""
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(n, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    return jg.GraspObject.from_points(2.0 * p, -p, np.zeros(3))
+
+
+def cylinder_cloud(n=600, seed=0):
+    """Exact cylinder: no normal has a torque about the axis."""
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(0, 2 * np.pi, n)
+    z = rng.uniform(-1, 1, n)
+    side = np.column_stack([np.cos(t), np.sin(t), z])
+    normals = -np.column_stack([np.cos(t), np.sin(t), np.zeros(n)])
+    caps = np.column_stack([0.5 * np.cos(t[:100]), 0.5 * np.sin(t[:100]), np.sign(z[:100])])
+    cap_normals = np.column_stack([np.zeros((100, 2)), -np.sign(z[:100])])
+    return jg.GraspObject.from_points(np.vstack([side, caps]), np.vstack([normals, cap_normals]),
+                                      np.zeros(3))
+
+
+@pytest.mark.parametrize("make", [sphere_cloud, cylinder_cloud])
+def test_no_frictionless_fc_on_sphere_or_cylinder(make):
+    obj = make()
+    fc = jg.find_fc_grasps(obj, jg.ContactModel(7), restarts=4, seed=0)
+    assert not fc.found.any()
+    assert set(fc.status) == {"no_fc_possible"}
+    assert np.all(fc.iterations == 0)
+    assert np.all(fc.grasps == -1)
+    assert all(len(c) == 0 for c in fc.completions)
+
+
+def test_sphere_with_friction_has_fc():
+    fc = jg.find_fc_grasps(sphere_cloud(), jg.ContactModel(4, mu=0.5, cone_edges=6), restarts=2)
+    assert fc.found.all()
+
+
+def antipodal_pairs_cloud(seed=0):
+    """Twelve contacts whose wrenches are ±w_1..±w_6: the origin is inside the hull of all of
+    them, yet no seven positively span R^6 (seven must contain one pair ±w_k and five single
+    w_j, and a functional vanishing on w_k and negative on the five separates them)."""
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(6, 3))
+    n = rng.normal(size=(6, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    # p + t n with normal -n has wrench (-n, -(p - c) x n): the exact opposite.
+    return jg.GraspObject.from_points(np.vstack([p, p + 0.5 * n]), np.vstack([n, -n]), np.zeros(3))
+
+
+def test_search_ends_when_no_seven_contacts_work():
+    obj = antipodal_pairs_cloud()
+    fc = jg.find_fc_grasps(obj, jg.ContactModel(7), restarts=8, seed=0, max_iter=50)
+    assert not fc.found.any()
+    assert set(fc.status) <= {"exhausted", "max_iter"}
+    assert np.all(fc.iterations <= 50)
+
+
+@pytest.mark.parametrize("max_iter", [0, 1, 3])
+def test_never_runs_past_max_iter(max_iter):
+    # On the box most first draws put every finger on the two large faces: C2 is empty.
+    fc = jg.find_fc_grasps(jg.load_object("box"), jg.ContactModel(7), restarts=32, seed=0,
+                           max_iter=max_iter)
+    assert np.all(fc.iterations <= max_iter)
+    assert set(fc.status) <= {"found", "max_iter"}
+    assert np.all((fc.status == "max_iter") == ~fc.found)
+    assert np.all(fc.iterations[fc.status == "max_iter"] == max_iter)
+    if max_iter == 0:
+        assert (~fc.found).any(), "the box should need replacements in some restart"
+
+
+def test_replacements_reach_fc_on_the_box():
+    fc = jg.find_fc_grasps(jg.load_object("box"), jg.ContactModel(7), restarts=32, seed=0)
+    assert fc.found.all()
+    assert (fc.iterations > 0).any()
+    assert jg.is_force_closure(jg.load_object("box"), jg.ContactModel(7), fc.grasps).all()
+
+
+def test_grasp_is_base_plus_a_completion():
+    obj, model = jg.load_object("knight"), jg.ContactModel(7)
+    fc = jg.find_fc_grasps(obj, model, restarts=8, seed=1)
+    for r in np.flatnonzero(fc.found):
+        assert np.array_equal(fc.grasps[r, :6], fc.bases[r])
+        assert fc.grasps[r, 6] in fc.completions[r]
+        assert not np.isin(fc.completions[r], fc.bases[r]).any()
+
+
+def test_modes_on_two_finger_bases():
+    """Three frictional fingers: S (two contacts) spans only a hyperplane of R^6."""
+    obj, model = jg.load_object("knight"), jg.ContactModel(3, mu=0.5, cone_edges=8)
+    any_ = jg.find_fc_grasps(obj, model, restarts=3, seed=0, mode="any")
+    all_ = jg.find_fc_grasps(obj, model, restarts=3, seed=0, mode="all")
+    assert any_.found.all()
+    for r in range(3):
+        if np.array_equal(any_.bases[r], all_.bases[r]):
+            assert set(all_.completions[r]) <= set(any_.completions[r])
+        g = np.column_stack([np.repeat(any_.bases[r][None], len(any_.completions[r]), 0),
+                             any_.completions[r]])
+        assert jg.is_force_closure(obj, model, g).all()

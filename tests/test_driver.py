@@ -1,0 +1,121 @@
+"""The batched driver: restart independence, no recompilation, fingers, the result file."""
+
+import json
+import logging
+
+import numpy as np
+import pytest
+
+import jaxgrasp as jg
+from jaxgrasp import _jax
+
+
+@pytest.fixture(scope="module")
+def knight():
+    return jg.load_object("knight")
+
+
+def _same_fc(a, i, b, j):
+    assert a.status[i] == b.status[j]
+    assert a.iterations[i] == b.iterations[j]
+    assert np.array_equal(a.bases[i], b.bases[j])
+    assert np.array_equal(a.grasps[i], b.grasps[j])
+    assert np.array_equal(a.completions[i], b.completions[j])
+
+
+def test_restart_same_alone_in_batch_and_in_chunks(knight):
+    model = jg.ContactModel(7)
+    batch = jg.synthesize(knight, model, restarts=64, seed=5)
+    chunks = [jg.synthesize(knight, model, restarts=16, seed=5, first_restart=s) for s in (0, 16, 32, 48)]
+    for i in (0, 17, 40, 63):
+        alone = jg.synthesize(knight, model, restarts=1, seed=5, first_restart=i)
+        chunk = chunks[i // 16]
+        _same_fc(batch.fc, i, alone.fc, 0)
+        _same_fc(batch.fc, i, chunk.fc, i % 16)
+        for other, k in ((alone, 0), (chunk, i % 16)):
+            assert np.array_equal(batch.opt.grasps[i], other.opt.grasps[k])
+            assert batch.opt.quality[i] == other.opt.quality[k]
+
+
+def test_frictional_restart_same_alone_and_in_batch(knight):
+    model = jg.ContactModel(4, mu=0.2, cone_edges=8)
+    batch = jg.find_fc_grasps(knight, model, restarts=3, seed=2)
+    alone = jg.find_fc_grasps(knight, model, restarts=1, seed=2, first_restart=2)
+    _same_fc(batch, 2, alone, 0)
+
+
+def test_seeds_differ(knight):
+    a = jg.find_fc_grasps(knight, jg.ContactModel(7), restarts=4, seed=0)
+    b = jg.find_fc_grasps(knight, jg.ContactModel(7), restarts=4, seed=1)
+    assert not np.array_equal(a.bases, b.bases)
+
+
+def test_new_seed_does_not_recompile(knight, caplog):
+    model = jg.ContactModel(7)
+    jg.synthesize(knight, model, restarts=8, seed=0)
+    executables = len(_jax._EXECUTABLES)
+    seconds = _jax.COMPILE_SECONDS[0]
+    import jax
+    jax.config.update("jax_log_compiles", True)
+    try:
+        with caplog.at_level(logging.DEBUG):
+            jg.synthesize(knight, model, restarts=8, seed=123)
+    finally:
+        jax.config.update("jax_log_compiles", False)
+    compiles = [r for r in caplog.records if "Compiling" in r.getMessage()]
+    assert compiles == []
+    assert len(_jax._EXECUTABLES) == executables
+    assert _jax.COMPILE_SECONDS[0] == seconds
+
+
+@pytest.mark.parametrize("fingers,mu", [(7, 0.0), (8, 0.0), (10, 0.0), (3, 0.5), (4, 0.2), (5, 0.2)])
+def test_any_number_of_fingers_finds_and_improves(knight, fingers, mu):
+    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
+    res = jg.synthesize(knight, model, restarts=2, seed=0, max_iter_opt=4 if mu else 200)
+    assert res.fc.found.all()
+    assert np.all(res.opt.initial_quality > 0)
+    assert np.all(res.opt.quality > res.opt.initial_quality)
+    assert np.all(jg.is_force_closure(knight, model, res.opt.grasps))
+
+
+def test_initial_best_starts_from_the_best_completion(knight):
+    model = jg.ContactModel(7)
+    res = jg.synthesize(knight, model, restarts=4, seed=3, initial="best")
+    for r in range(4):
+        options = np.column_stack([np.repeat(res.fc.bases[r][None], len(res.fc.completions[r]), 0),
+                                   res.fc.completions[r]])
+        assert res.opt.initial_quality[r] == pytest.approx(jg.quality(knight, model, options).max(), rel=1e-12)
+
+
+def test_result_file(tmp_path, knight):
+    model = jg.ContactModel(4, mu=0.2, cone_edges=8)
+    res = jg.synthesize(knight, model, restarts=2, seed=0, max_iter_opt=2)
+    path = tmp_path / "out" / "result.json"
+    res.save(path)
+    doc = json.loads(path.read_text())
+    assert doc["schema"] == "jaxgrasp.result/1"
+    assert doc["object"]["n_points"] == 4750 == len(doc["object"]["points"]) == len(doc["object"]["normals"])
+    assert doc["model"] == {"fingers": 4, "mu": 0.2, "cone_edges": 8}
+    assert set(doc["timing"]) >= {"compile_s", "alg1_s", "alg2_s", "total_s"}
+    assert [run["restart"] for run in doc["runs"]] == [0, 1]
+    for run, r in zip(doc["runs"], range(2)):
+        assert run["found"] and run["status"] == "found"
+        assert run["alg1"]["fc_grasps"] == len(res.fc.completions[r])
+        for key in ("initial", "final"):
+            g = run[key]
+            assert len(g["contacts"]) == 4 and np.array(g["edges"]).shape == (4, 8, 3)
+            assert np.allclose(g["points"], np.array(doc["object"]["points"])[g["contacts"]])
+        h = run["alg2"]["history"]
+        assert h[0] == run["initial"]["quality"] and h[-1] == run["final"]["quality"]
+        assert len(h) == run["alg2"]["iterations"] + 1
+    assert not list(path.parent.glob(".tmp-*"))
+
+
+def test_result_file_without_grasps(tmp_path):
+    obj = jg.GraspObject.from_points(np.eye(3).repeat(3, 0), -np.eye(3).repeat(3, 0), np.zeros(3))
+    res = jg.synthesize(obj, jg.ContactModel(7), restarts=2)
+    res.save(tmp_path / "r.json")
+    runs = json.loads((tmp_path / "r.json").read_text())["runs"]
+    assert [r["found"] for r in runs] == [False, False]
+    assert all("initial" not in r and r["status"] == "no_fc_possible" for r in runs)
+    assert "no FC grasp" in res.summary()
