@@ -167,7 +167,7 @@ def optimize(obj, model: ContactModel, grasps, strategy="best", max_iter=200) ->
             iterations[r] = len(histories[r]) - 1
     quality[live] = grasp_qualities(obj, model, out[live], table)
     initial = np.array([h[0] for h in histories])
-    width = max(len(h) for h in histories)
+    width = max((len(h) for h in histories), default=1)
     padded = np.full((len(g), width), np.nan)
     for r, h in enumerate(histories):
         padded[r, :len(h)] = h

@@ -18,7 +18,8 @@ from jaxgrasp.hull import closest_facet, hull, largest_ball
 
 def _directions(table, grasp, facet_contacts, current_hull):
     """Unit directions for the bound: the current hull's facet normals and those of the hull
-    without each contact of F_Q (the facets a candidate must push out to win)."""
+    without each contact of F_Q (the facets a candidate must push out to win). All of them:
+    keeping only the nearest facets loosens the bound enough to cost 30x more exact hulls."""
     normals = [current_hull.equations[:, :6]]
     for j in facet_contacts:
         rest = hull(np.delete(table[grasp], j, axis=0).reshape(-1, 6))
@@ -31,9 +32,10 @@ def candidate_bounds(support, grasp, facet_contacts, candidates):
     """Upper bounds on candidate qualities.
 
     Args:
-      support: (N, U) support of each point's wrenches on U unit directions.
-      grasp: (n,) contacts; facet_contacts: (J,) positions in the grasp that may be replaced.
-      candidates: (C,) points.
+      support: (P, U) support of each point's wrenches on U unit directions.
+      grasp: (n,) rows of support for the grasp's contacts; facet_contacts: (J,) positions in
+        the grasp that may be replaced.
+      candidates: (C,) rows of support for the candidate points.
     Returns:
       (C, J) bound on the quality of the grasp with grasp[facet_contacts[j]] replaced by
       candidates[c].
@@ -70,8 +72,10 @@ def hull_optimize(table, grasp, first, max_iter):
         if len(candidates) == 0:
             break
         directions = _directions(table, grasp, facet_contacts, current)
-        support = np.max(table @ directions.T, axis=1)                          # (N, U)
-        bounds = candidate_bounds(support, grasp, facet_contacts, candidates)
+        rows = np.concatenate([grasp, candidates])
+        support = np.max(table[rows] @ directions.T, axis=1)                    # (n + C, U)
+        n = len(grasp)
+        bounds = candidate_bounds(support, np.arange(n), facet_contacts, np.arange(n, len(rows)))
         threshold = quality * (1 + IMPROVE_RTOL)
         best_q, best = threshold, None
         for flat in np.argsort(-bounds, axis=None, kind="stable"):

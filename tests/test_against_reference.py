@@ -53,8 +53,9 @@ def history_rows(opt):
     return rows
 
 
-def check_optimize_result(obj, model, tab, opt, initial, max_iter):
-    """Contract checks of one optimize result whose input grasps (R, n) were FC."""
+def check_optimize_result(tab, model, opt, initial, max_iter):
+    """Contract checks of an optimize result (an OptResult of R rows) from FC grasps initial (R, n),
+    with tab (N, m, 6) the reference wrenches of every point."""
     for r, h in enumerate(history_rows(opt)):
         g, q, q0 = opt.grasps[r], float(opt.quality[r]), float(opt.initial_quality[r])
         assert len(set(g.tolist())) == model.fingers
@@ -157,20 +158,12 @@ def test_reported_grasps_are_fc(request, knight, which):
     for r in np.flatnonzero(~fc.found):
         assert np.all(fc.grasps[r] == -1)
     found = np.flatnonzero(fc.found)
-    check_optimize_result(knight, model, tab, _rows(opt, found), fc.grasps[found], 200)
+    assert np.all(opt.grasps[~fc.found] == -1) and np.all(opt.quality[~fc.found] == 0)
+    opt_found = type(opt)(*(np.asarray(x)[found] for x in opt))  # the rows that had a grasp
+    check_optimize_result(tab, model, opt_found, fc.grasps[found], 200)
     # optimize called directly from the same initial grasps, other strategy
     opt2 = jg.optimize(knight, model, fc.grasps[found], strategy="first", max_iter=200)
-    check_optimize_result(knight, model, tab, opt2, fc.grasps[found], 200)
-
-
-class _Rows:
-    def __init__(self, opt, rows):
-        for name in ("grasps", "quality", "initial_quality", "iterations", "history"):
-            setattr(self, name, np.asarray(getattr(opt, name))[rows])
-
-
-def _rows(opt, rows):
-    return _Rows(opt, rows)
+    check_optimize_result(tab, model, opt2, fc.grasps[found], 200)
 
 
 # ----------------------------------------------------------------------------- 2: Algorithm 1's C2
@@ -229,27 +222,80 @@ def test_alg1_frictional_modes(knight):
     assert compared >= 1
 
 
+def test_alg1_three_frictional_fingers(ellipsoid):
+    # Two contacts' wrenches all lie in one hyperplane H0 (zero moment about the line through them),
+    # so cone(S) is flat. A contact completes S when two of its wrenches w_i, w_j (on opposite sides
+    # of H0) make S + {w_i, w_j} FC: mode "any" for some such pair, "all" for every one.
+    model = jg.ContactModel(fingers=3, mu=0.5, cone_edges=4)
+    tab = table(ellipsoid, model)
+    m = tab.shape[1]
+    pairs = [(i, j) for i in range(m) for j in range(i + 1, m)]
+    rng = np.random.default_rng(7)
+    res = {mode: jg.find_fc_grasps(ellipsoid, model, restarts=3, seed=0, mode=mode)
+           for mode in ("any", "all")}
+    for mode, fc in res.items():
+        assert fc.found.any(), (mode, fc.status)
+        for r in np.flatnonzero(fc.found):
+            S_w = tab[fc.bases[r]].reshape(-1, 6)
+            u = np.linalg.svd(S_w)[2][-1]  # normal of H0
+            assert np.abs(S_w @ u).max() < 1e-9
+            C2 = np.asarray(fc.completions[r])
+            others = np.setdiff1d(np.arange(len(tab)), np.r_[fc.bases[r], C2])
+            for c in rng.choice(C2, min(10, len(C2)), replace=False):
+                assert ref_force_closure_lp(np.vstack([S_w, tab[c]])), f"{mode} {r}: {c}"
+                side = tab[c] @ u
+                opposite = [(i, j) for i, j in pairs if side[i] * side[j] < 0]
+                ok = [ref_force_closure_lp(np.vstack([S_w, tab[c, [i, j]]])) for i, j in opposite]
+                assert any(ok) if mode == "any" else (ok and all(ok)), (mode, r, c, side, ok)
+            if mode == "any":
+                for c in rng.choice(others, min(15, len(others)), replace=False):
+                    assert not any(ref_force_closure_lp(np.vstack([S_w, tab[c, [i, j]]]))
+                                   for i, j in pairs), f"{r}: point {c} completes S but is not in C2"
+    fa, fl = res["any"], res["all"]
+    for r in np.flatnonzero(fa.found & fl.found):
+        if set(fa.bases[r].tolist()) == set(fl.bases[r].tolist()):
+            assert set(fl.completions[r].tolist()) <= set(fa.completions[r].tolist())
+
+
 # ------------------------------------------------------------- 4/5: Algorithm 2, local optimality
+# (object, contact model, source of the initial FC grasps: Algorithm 1, or random FC grasps found
+# by rejection with the reference LP, which need not resemble Algorithm 1's).
 CASES = [
-    ("ellipsoid", FRICTIONLESS),
-    ("ellipsoid", dict(fingers=3, mu=0.5, cone_edges=4)),
-    ("knight_small", FRICTIONLESS),
-    ("knight_small", dict(fingers=4, mu=0.5, cone_edges=4)),
+    ("ellipsoid", FRICTIONLESS, "alg1"),
+    ("ellipsoid", dict(fingers=4, mu=0.5, cone_edges=4), "alg1"),
+    ("ellipsoid", dict(fingers=3, mu=0.5, cone_edges=4), "alg1"),
+    ("knight_small", FRICTIONLESS, "alg1"),
+    ("knight_small", dict(fingers=4, mu=0.5, cone_edges=4), "alg1"),
+    ("knight_small", dict(fingers=3, mu=0.5, cone_edges=4), "random"),
 ]
+CASE_IDS = [f"{o}-{p['fingers']}f-{s}" for o, p, s in CASES]
+
+
+def initial_grasps(obj, model, tab, source, seed):
+    """(k, n) FC initial grasps: from Algorithm 1 (3 restarts), or 3 random FC grasps (LP)."""
+    if source == "alg1":
+        fc = jg.find_fc_grasps(obj, model, restarts=3, seed=seed)
+        assert fc.found.any(), fc.status
+        return fc.grasps[fc.found]
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < 3:
+        g = rng.choice(len(obj.points), model.fingers, replace=False)
+        if ref_force_closure_lp(tab[g].reshape(-1, 6)) and ref_quality(tab[g].reshape(-1, 6)) > 0:
+            out.append(g)
+    return np.array(out)
 
 
 @pytest.mark.parametrize("strategy", ["best", "first"])
-@pytest.mark.parametrize("name,params", CASES, ids=[f"{o}-{p['fingers']}f" for o, p in CASES])
-def test_alg2_local_optimum(request, name, params, strategy):
+@pytest.mark.parametrize("name,params,source", CASES, ids=CASE_IDS)
+def test_alg2_local_optimum(request, name, params, source, strategy):
     obj = request.getfixturevalue(name)
     model = jg.ContactModel(**params)
     tab = table(obj, model)
     N = len(obj.points)
-    fc = jg.find_fc_grasps(obj, model, restarts=3, seed=0)
-    init = fc.grasps[fc.found]
-    assert len(init) >= 1, fc.status
+    init = initial_grasps(obj, model, tab, source, seed=0)
     opt = jg.optimize(obj, model, init, strategy=strategy, max_iter=200)
-    check_optimize_result(obj, model, tab, opt, init, 200)
+    check_optimize_result(tab, model, opt, init, 200)
     for r in range(len(init)):
         assert opt.iterations[r] < 200, "stopped by max_iter: local optimality not reached"
         nb = ref_neighbourhood_best(tab, opt.grasps[r], np.arange(N))
@@ -258,13 +304,12 @@ def test_alg2_local_optimum(request, name, params, strategy):
             f"row {r}: neighbour {nb.grasp} has quality {nb.quality} > final {opt.quality[r]}")
 
 
-@pytest.mark.parametrize("name,params", CASES, ids=[f"{o}-{p['fingers']}f" for o, p in CASES])
-def test_alg2_best_step_is_neighbourhood_best(request, name, params):
+@pytest.mark.parametrize("name,params,source", CASES, ids=CASE_IDS)
+def test_alg2_best_step_is_neighbourhood_best(request, name, params, source):
     obj = request.getfixturevalue(name)
     model = jg.ContactModel(**params)
     tab = table(obj, model)
-    fc = jg.find_fc_grasps(obj, model, restarts=3, seed=4)
-    init = fc.grasps[fc.found]
+    init = initial_grasps(obj, model, tab, source, seed=4)
     opt = jg.optimize(obj, model, init, strategy="best", max_iter=1)
     improved = 0
     for r, g in enumerate(init):

@@ -119,3 +119,17 @@ def test_result_file_without_grasps(tmp_path):
     assert [r["found"] for r in runs] == [False, False]
     assert all("initial" not in r and r["status"] == "no_fc_possible" for r in runs)
     assert "no FC grasp" in res.summary()
+
+
+def test_optimize_no_grasps(knight):
+    opt = jg.optimize(knight, jg.ContactModel(4, mu=0.2), np.zeros((0, 4), int))
+    assert opt.grasps.shape == (0, 4) and opt.quality.shape == (0,) and opt.history.shape[0] == 0
+
+
+def test_optimize_passes_missing_rows_through(knight):
+    model = jg.ContactModel(7)
+    fc = jg.find_fc_grasps(knight, model, restarts=2, seed=0)
+    grasps = np.vstack([fc.grasps[:1], np.full((1, 7), -1)])
+    opt = jg.optimize(knight, model, grasps)
+    assert np.all(opt.grasps[1] == -1) and opt.quality[1] == 0 and opt.iterations[1] == 0
+    assert opt.quality[0] > opt.initial_quality[0] > 0
