@@ -7,10 +7,13 @@ makes a new seed, object of the same size or batch of the same size reuse the ex
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
+import os
 import time
 
 import jax
+import numpy as np
 
 _EXECUTABLES = {}
 COMPILE_SECONDS = [0.0]  # total spent compiling, read by the driver to report compile time apart
@@ -43,3 +46,57 @@ def run(jitted, *args, static=()):
         COMPILE_SECONDS[0] += time.perf_counter() - start
         _EXECUTABLES[key] = executable
     return executable(*args)
+
+
+# Restarts go to the kernels in chunks of this many, padded with inactive rows, so one compiled
+# shape serves every batch size; chunks run on a thread pool, one thread per core (JAX releases
+# the GIL while an executable runs, so the cores really work in parallel).
+CHUNK = 16
+WORKERS = max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
+def map_chunks(kernel, rows):
+    """Runs kernel(rows_chunk (CHUNK, ...), active (CHUNK,) bool) over rows (R, ...) in chunks.
+
+    Returns the kernel's outputs (a pytree of arrays with a leading CHUNK axis) concatenated
+    over chunks and cut to R, as NumPy arrays.
+    """
+    rows = np.asarray(rows)
+    count = len(rows)
+    starts = range(0, count, CHUNK)
+
+    def one(start):
+        with jax.enable_x64(True):  # the flag is per thread
+            part = rows[start:start + CHUNK]
+            padded = np.concatenate([part, np.repeat(part[:1], CHUNK - len(part), axis=0)])
+            active = np.arange(CHUNK) < len(part)
+            out = kernel(jax.numpy.asarray(padded), jax.numpy.asarray(active))
+            return jax.tree_util.tree_map(lambda x: np.asarray(x)[:len(part)], out)
+
+    parts = [one(starts[0])]  # compiles, once, before any thread could race to compile too
+    if WORKERS > 1 and len(starts) > 2:
+        with concurrent.futures.ThreadPoolExecutor(WORKERS) as pool:
+            parts += list(pool.map(one, starts[1:]))
+    else:
+        parts += [one(s) for s in starts[1:]]
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *parts)
+
+
+def thread_map(fn, items):
+    """[fn(x) for x in items] on one thread per core, in order. For host loops (Qhull releases
+    the GIL for much of its work); the first item runs alone so that compilation happens once."""
+    items = list(items)
+    if not items:
+        return []
+
+    def one(x):
+        with jax.enable_x64(True):
+            return fn(x)
+
+    out = [one(items[0])]
+    if WORKERS > 1 and len(items) > 2:
+        with concurrent.futures.ThreadPoolExecutor(WORKERS) as pool:
+            out += list(pool.map(one, items[1:]))
+    else:
+        out += [one(x) for x in items[1:]]
+    return out

@@ -54,10 +54,15 @@ class FCResult(typing.NamedTuple):
     status: np.ndarray
 
 
+@jax.jit
+def _fold(seed, indices):
+    base = jax.random.PRNGKey(seed)
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(indices)
+
+
 def restart_keys(seed, first, count):
     """(count, 2) keys of restarts first .. first+count-1: each depends on (seed, index) only."""
-    base = jax.random.PRNGKey(seed)
-    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(first, first + count))
+    return _fold(seed, jnp.arange(first, first + count))
 
 
 def _split(key):
@@ -90,7 +95,7 @@ class _SimplexState(typing.NamedTuple):
 
 
 def _simplex_search(wrenches, key, max_iter):
-    """One restart, seven frictionless fingers. wrenches: (N, 6)."""
+    """One restart, seven frictionless fingers. wrenches: (N, 6); max_iter may be traced."""
     n_points = wrenches.shape[0]
     step_key = _split(key)[1]
 
@@ -126,8 +131,13 @@ def _simplex_search(wrenches, key, max_iter):
 
 
 @functools.partial(jax.jit, static_argnums=(0,))
-def _simplex_batch(max_iter, wrenches, keys):
-    return jax.vmap(lambda k: _simplex_search(wrenches, k, max_iter))(keys)
+def _simplex_chunk(max_iter, wrenches, keys, active):
+    """Restarts one after another (lax.map): each stops as soon as it is done. Inactive rows
+    (padding) stop at once."""
+    def one(x):
+        key, on = x
+        return _simplex_search(wrenches, key, jnp.where(on, max_iter, 0))
+    return jax.lax.map(one, (keys, active))
 
 
 @jax.jit
@@ -173,6 +183,12 @@ def _classify_flat_cone(wrenches, normals, u, base):
 
 
 _replace_jit = jax.jit(_replace_nearest)
+
+
+@jax.jit
+def _pick_completions(keys, c2):
+    """(R,) a seeded uniform choice among each restart's completions c2 (R, N)."""
+    return jax.vmap(lambda k, mask: _random_member(_split(k)[2], mask))(keys, c2)
 _initial_jit = jax.jit(_initial_set, static_argnums=(1, 2))
 
 
@@ -265,19 +281,20 @@ def find_fc_grasps(obj, model: ContactModel, restarts=64, seed=0, mode="any", ma
     if not fc_possible(table):
         return _nothing(restarts, n, obj.n_points)
     if model.simplex:
-        base, c2, iterations, status = (np.asarray(x) for x in _jax.run(
-            _simplex_batch, jnp.asarray(table[:, 0, :]), keys, static=(max_iter,)))
+        wrenches = jnp.asarray(table[:, 0, :])
+        base, c2, iterations, status = _jax.map_chunks(
+            lambda k, on: _jax.run(_simplex_chunk, wrenches, k, on, static=(max_iter,)),
+            np.asarray(keys))
     else:
-        runs = [_cone_search(table, jnp.asarray(table.mean(axis=1)), keys[r], n - 1, mode, max_iter)
-                for r in range(restarts)]
+        normal_wrenches = jnp.asarray(table.mean(axis=1))
+        runs = _jax.thread_map(
+            lambda key: _cone_search(table, normal_wrenches, key, n - 1, mode, max_iter), keys)
         base, c2, iterations, status = (np.array(x) for x in zip(*runs))
     completions = [np.flatnonzero(row) for row in c2]
-    pick_keys = jax.vmap(lambda k: _split(k)[2])(keys)
+    choice = np.asarray(_pick_completions(keys, jnp.asarray(c2)))
+    found = status == FOUND
     grasps = np.full((restarts, n), -1, np.int64)
-    for r, found in enumerate(status == FOUND):
-        if found:
-            choice = int(jax.random.randint(pick_keys[r], (), 0, len(completions[r])))
-            grasps[r] = np.append(base[r], completions[r][choice])
+    grasps[found] = np.column_stack([base[found], choice[found]])
     return FCResult(status == FOUND, grasps, base.astype(np.int64), completions,
                     iterations.astype(np.int64), np.array([STATUS_NAMES[int(s)] for s in status]))
 

@@ -46,32 +46,34 @@ class OptResult(typing.NamedTuple):
     history: np.ndarray
 
 
-def candidate_qualities(a, b, beta, gram):
+def candidate_qualities(b, beta, gram, vertices):
     """Quality of every grasp that swaps one simplex vertex for a new wrench (rank-one update).
 
     Replacing v_j by w changes column j of M; with β = β(w), Sherman–Morrison gives the new rows
     row'_j = row_j / β_j and row'_k = row_k - (β_k / β_j) row_j, hence the new origin coordinates
-    b' and norms |a'| from b, the Gram matrix of the a_k, and β alone.
+    b' and squared norms |a'|^2 from b, the Gram matrix of the a_k, and β alone.
 
     Args:
-      a: (7, 6), b: (7,) barycentric rows of the current simplex.
+      b: (7,) origin coordinates of the current simplex; gram: (7, 7) a a^T of its rows a_k.
       beta: (P, 7) β_k(w) of P candidate wrenches.
-      gram: (7, 7) a a^T.
+      vertices: (J,) int, the vertices j that may be replaced.
     Returns:
-      (P, 7) quality of the grasp with vertex j replaced by candidate p; 0 when not FC.
+      (P, J) quality of the grasp with vertex vertices[c] replaced by candidate p; 0 when not FC.
     """
-    del a
-    bj = beta                                              # (P, j) β_j(w)
-    safe = jnp.where(jnp.abs(bj) > CLASSIFY_TOL, bj, 1.0)
-    r = beta[:, None, :] / safe[:, :, None]                # (P, j, k) β_k / β_j
-    eye = jnp.eye(7, dtype=bool)
-    b_new = jnp.where(eye, (b / safe)[:, :, None], b[None, None, :] - r * b[None, :, None])
-    gjj = jnp.diag(gram)                                   # |a_j|^2
-    norm2 = jnp.where(eye, (gjj / safe ** 2)[:, :, None],
-                      gjj[None, None, :] - 2 * r * gram[None, :, :] + r ** 2 * gjj[None, :, None])
-    dist = b_new / jnp.sqrt(jnp.maximum(norm2, 1e-300))
-    fc = jnp.all(b_new > 0, axis=-1) & (jnp.abs(bj) > CLASSIFY_TOL)
-    q = jnp.min(dist, axis=-1)
+    bj = beta[:, vertices]                                         # (P, J) β_j(w)
+    usable = jnp.abs(bj) > CLASSIFY_TOL                            # else the new M is singular
+    inv = 1.0 / jnp.where(usable, bj, 1.0)
+    r = beta[:, None, :] * inv[:, :, None]                         # (P, J, 7) β_k / β_j
+    own = jnp.arange(7)[None, :] == vertices[:, None]              # (J, 7): k == j
+    b_new = jnp.where(own, (b[vertices][None, :] * inv)[:, :, None],
+                      b[None, None, :] - r * b[vertices][None, :, None])
+    gjj = jnp.diag(gram)
+    gj = gram[vertices]                                            # (J, 7) G_jk
+    norm2 = jnp.where(own, (gjj[vertices][None, :] * inv ** 2)[:, :, None],
+                      gjj[None, None, :] - 2 * r * gj[None] + r ** 2 * gjj[vertices][None, :, None])
+    fc = jnp.all(b_new > 0, axis=-1) & usable
+    q2 = jnp.min(b_new ** 2 / jnp.maximum(norm2, 1e-300), axis=-1)  # squared: one sqrt per swap
+    q = jnp.sqrt(q2)
     return jnp.where(fc & (q > FC_TOL), q, 0.0)
 
 
@@ -83,8 +85,8 @@ class _State(typing.NamedTuple):
     history: jax.Array    # (max_iter + 1,)
 
 
-def _simplex_optimize(wrenches, grasp, first, max_iter):
-    """One restart: wrenches (N, 6), grasp (7,) FC. Returns the final state."""
+def _simplex_optimize(wrenches, grasp, active, first, max_iter):
+    """One restart: wrenches (N, 6), grasp (7,) FC. Returns the final _State."""
     n_points = wrenches.shape[0]
 
     def current(g):
@@ -95,17 +97,20 @@ def _simplex_optimize(wrenches, grasp, first, max_iter):
     def body(state):
         a, b, dist, _ = current(state.grasp)
         q_idx = jnp.argmin(dist)
-        beta = wrenches @ a.T + b                          # (N, 7): one product for all points
+        beta = wrenches @ a.T + b                                  # (N, 7): all points at once
         in_grasp = jnp.zeros(n_points, bool).at[state.grasp].set(True)
-        beyond = (beta[:, q_idx] < -CLASSIFY_TOL) & ~in_grasp          # Ω_C
-        scores = candidate_qualities(a, b, beta, a @ a.T)
-        allowed = beyond[:, None] & (jnp.arange(7) != q_idx)[None, :]  # vertices of F_Q
-        scores = jnp.where(allowed, scores, 0.0).reshape(-1)
+        beyond = (beta[:, q_idx] < -CLASSIFY_TOL) & ~in_grasp     # Ω_C
+        vertices = jnp.delete(jnp.arange(7), q_idx, assume_unique_indices=True)  # F_Q's six
+        scores = candidate_qualities(b, beta, a @ a.T, vertices)   # (N, 6)
+        scores = jnp.where(beyond[:, None], scores, 0.0)
         better = scores > state.quality * (1 + IMPROVE_RTOL)
-        pick = jnp.where(first, jnp.argmax(better), jnp.argmax(scores))
-        improved = better[pick]
-        point, vertex = pick // 7, pick % 7
-        grasp = jnp.where(improved, state.grasp.at[vertex].set(point), state.grasp)
+        # Row first, then column: XLA's argmax over all N*6 scores at once is several times
+        # slower than these two short ones.
+        point = jnp.where(first, jnp.argmax(jnp.any(better, axis=1)),
+                          jnp.argmax(jnp.max(scores, axis=1)))
+        column = jnp.where(first, jnp.argmax(better[point]), jnp.argmax(scores[point]))
+        improved = better[point, column]
+        grasp = jnp.where(improved, state.grasp.at[vertices[column]].set(point), state.grasp)
         # The accepted grasp's quality is recomputed from its own inverse, not the update.
         _, _, new_dist, _ = current(grasp)
         quality = jnp.where(improved, jnp.min(new_dist), state.quality)
@@ -117,13 +122,16 @@ def _simplex_optimize(wrenches, grasp, first, max_iter):
     _, _, dist, fc = current(grasp)
     q0 = jnp.where(fc, jnp.min(dist), 0.0)
     history = jnp.full(max_iter + 1, jnp.nan).at[0].set(q0)
-    init = _State(grasp, q0, jnp.zeros((), jnp.int64), ~fc | (max_iter == 0), history)
+    init = _State(grasp, q0, jnp.zeros((), jnp.int64), ~active | ~fc | (max_iter == 0), history)
     return jax.lax.while_loop(lambda s: ~s.done, body, init)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
-def _simplex_batch(first, max_iter, wrenches, grasps):
-    return jax.vmap(lambda g: _simplex_optimize(wrenches, g, first, max_iter))(grasps)
+def _simplex_chunk(first, max_iter, wrenches, grasps, active):
+    """A chunk of restarts one after another (lax.map), not vmapped: each stops at its own
+    optimum instead of iterating until the slowest of the batch is done."""
+    return jax.lax.map(lambda x: _simplex_optimize(wrenches, x[0], x[1], first, max_iter),
+                       (grasps, active))
 
 
 @_jax.x64
@@ -153,18 +161,21 @@ def optimize(obj, model: ContactModel, grasps, strategy="best", max_iter=200) ->
     iterations = np.zeros(len(g), np.int64)
     histories = [np.zeros(1) for _ in range(len(g))]
     if len(live) and model.simplex:
-        final = _jax.run(_simplex_batch, jnp.asarray(table[:, 0, :]), jnp.asarray(g[live]),
-                         static=(strategy == "first", int(max_iter)))
-        out[live] = np.asarray(final.grasp)
-        iterations[live] = np.asarray(final.iteration)
-        history = np.asarray(final.history)
+        wrenches = jnp.asarray(table[:, 0, :])
+        static = (strategy == "first", int(max_iter))
+        finals = _jax.map_chunks(lambda rows, active: _jax.run(
+            _simplex_chunk, wrenches, rows, active, static=static), g[live])
+        out[live] = finals.grasp
+        iterations[live] = finals.iteration
         for i, r in enumerate(live):
-            histories[r] = history[i, :iterations[r] + 1]
+            histories[r] = finals.history[i, :iterations[r] + 1]
     elif len(live):
         from jaxgrasp.alg2_hull import hull_optimize
-        for r in live:
-            out[r], histories[r] = hull_optimize(table, g[r], strategy == "first", int(max_iter))
-            iterations[r] = len(histories[r]) - 1
+        runs = _jax.thread_map(
+            lambda grasp: hull_optimize(table, grasp, strategy == "first", int(max_iter)), g[live])
+        for r, (grasp, history) in zip(live, runs):
+            out[r], histories[r] = grasp, history
+            iterations[r] = len(history) - 1
     quality[live] = grasp_qualities(obj, model, out[live], table)
     initial = np.array([h[0] for h in histories])
     width = max((len(h) for h in histories), default=1)
