@@ -19,6 +19,25 @@ _EXECUTABLES = {}
 COMPILE_SECONDS = [0.0]  # total spent compiling, read by the driver to report compile time apart
 
 
+def enable_persistent_cache(path=None):
+    """Keeps compiled kernels on disk, so a second identical run compiles nothing.
+
+    The command turns it on (in $JAXGRASP_CACHE, else $XDG_CACHE_HOME/jaxgrasp, else
+    ~/.cache/jaxgrasp); a library user may call it, since it changes JAX's global settings.
+    """
+    if path is None:
+        path = os.environ.get("JAXGRASP_CACHE") or os.path.join(
+            os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "jaxgrasp")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:
+        return None  # a read-only home: run without the cache
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path
+
+
 def x64(fn):
     """Runs fn with jax_enable_x64 on."""
 

@@ -62,7 +62,7 @@ def _fold(seed, indices):
 
 def restart_keys(seed, first, count):
     """(count, 2) keys of restarts first .. first+count-1: each depends on (seed, index) only."""
-    return _fold(seed, jnp.arange(first, first + count))
+    return _jax.run(_fold, jnp.asarray(seed, jnp.uint32), jnp.arange(first, first + count))
 
 
 def _split(key):
@@ -189,7 +189,8 @@ _replace_jit = jax.jit(_replace_nearest)
 def _pick_completions(keys, c2):
     """(R,) a seeded uniform choice among each restart's completions c2 (R, N)."""
     return jax.vmap(lambda k, mask: _random_member(_split(k)[2], mask))(keys, c2)
-_initial_jit = jax.jit(_initial_set, static_argnums=(1, 2))
+_initial_jit = jax.jit(lambda n_points, size, key: _initial_set(key, n_points, size),
+                       static_argnums=(0, 1))
 
 
 def _cone_search(table, normal_wrenches, key, size, mode, max_iter):
@@ -197,7 +198,7 @@ def _cone_search(table, normal_wrenches, key, size, mode, max_iter):
     n_points = table.shape[0]
     table_j = jnp.asarray(table)
     step_key = _split(key)[1]
-    base = np.asarray(_initial_jit(key, n_points, size))
+    base = np.asarray(_jax.run(_initial_jit, key, static=(n_points, size)))
     explored = np.zeros(n_points, bool)
     iteration = 0
     while True:
@@ -224,8 +225,8 @@ def _cone_search(table, normal_wrenches, key, size, mode, max_iter):
             return base, c2, iteration, EXHAUSTED
         if iteration >= max_iter:
             return base, c2, iteration, MAX_ITER
-        base = np.asarray(_replace_jit(jnp.asarray(base), normal_wrenches,
-                                       jax.random.fold_in(step_key, iteration), jnp.asarray(~explored)))
+        base = np.asarray(_jax.run(_replace_jit, jnp.asarray(base), normal_wrenches,
+                                   jax.random.fold_in(step_key, iteration), jnp.asarray(~explored)))
         iteration += 1
 
 
@@ -291,7 +292,7 @@ def find_fc_grasps(obj, model: ContactModel, restarts=64, seed=0, mode="any", ma
             lambda key: _cone_search(table, normal_wrenches, key, n - 1, mode, max_iter), keys)
         base, c2, iterations, status = (np.array(x) for x in zip(*runs))
     completions = [np.flatnonzero(row) for row in c2]
-    choice = np.asarray(_pick_completions(keys, jnp.asarray(c2)))
+    choice = np.asarray(_jax.run(_pick_completions, keys, jnp.asarray(c2)))
     found = status == FOUND
     grasps = np.full((restarts, n), -1, np.int64)
     grasps[found] = np.column_stack([base[found], choice[found]])

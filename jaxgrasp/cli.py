@@ -105,6 +105,9 @@ def _quality(args):
 def main(argv=None):
     """Entry point; returns the exit status."""
     args = _parser().parse_args(argv)
+    from jaxgrasp import _jax
+
+    _jax.enable_persistent_cache()
     try:
         {"synth": _synth, "quality": _quality}[args.command](args)
     except InputError as err:

@@ -8,7 +8,6 @@ runs in JAX over any batch of grasps. Every other model takes a Qhull hull per g
 
 from __future__ import annotations
 
-import functools
 
 import jax
 import jax.numpy as jnp
