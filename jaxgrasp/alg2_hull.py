@@ -25,7 +25,11 @@ def _directions(table, grasp, facet_contacts, current_hull):
         rest = hull(np.delete(table[grasp], j, axis=0).reshape(-1, 6))
         if rest is not None:
             normals.append(rest.equations[:, :6])
-    return np.concatenate(normals)
+    # The hull without contact j keeps every facet of the current hull that avoids j's wrenches,
+    # and Qhull's triangulation repeats the normal of a non-simplicial facet: drop repeats.
+    normals = np.concatenate(normals)
+    _, first = np.unique(np.round(normals, 9), axis=0, return_index=True)
+    return normals[np.sort(first)]
 
 
 def candidate_bounds(support, grasp, facet_contacts, candidates):
