@@ -9,6 +9,7 @@ Bad input prints one line, `jaxgrasp: error: ...`, and exits with status 2.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 
@@ -61,6 +62,23 @@ def _parser():
     synth.add_argument("--out", default=None, metavar="result.json",
                        help="write the jaxgrasp.result/1 JSON file here")
 
+    sweep = sub.add_parser("sweep", help="a grid of objects x models x strategies x seeds, "
+                                         "one Parquet row per restart (resumable)")
+    sweep.add_argument("config", nargs="?", metavar="CONFIG.toml",
+                       help="a TOML file with the keys below (objects, model, strategy, seeds, restarts)")
+    sweep.add_argument("--objects", default=None, help="comma-separated meshes or built-in names")
+    sweep.add_argument("--model", action="append", default=None, metavar="FINGERS:MU[:CONE_EDGES]",
+                       help="a contact model, repeatable (default 7:0)")
+    sweep.add_argument("--strategy", default="best", help="comma-separated: best,first")
+    sweep.add_argument("--seeds", default="0:1", help="START:STOP or a comma-separated list")
+    sweep.add_argument("--restarts", type=int, default=32, help="restarts per cell")
+    sweep.add_argument("--executor", choices=("local", "dask"), default="local")
+    sweep.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                       help="a dask scheduler (default: a LocalCluster on this machine)")
+    sweep.add_argument("--workers", type=int, default=2, help="LocalCluster workers")
+    sweep.add_argument("--out", required=True, metavar="DIR")
+    sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     quality = sub.add_parser("quality", help="the largest-ball quality of one grasp")
     object_and_model(quality, "contacts per grasp (default: the number given to --contacts)")
     quality.add_argument("--contacts", required=True, metavar="I1,I2,...",
@@ -102,6 +120,25 @@ def _quality(args):
     print(f"quality {q:.10g} ({'force closure' if q > 0 else 'not force closure'})")
 
 
+def _sweep(args):
+    from jaxgrasp import sweep as sw
+
+    if args.config:
+        if args.objects or args.model:
+            raise InputError("give either CONFIG.toml or --objects/--model, not both")
+        cells = sw.load_config(args.config)
+    else:
+        if not args.objects:
+            raise InputError("give CONFIG.toml or --objects (e.g. --objects knight,box)")
+        cells = sw.grid(args.objects.split(","), args.model, args.strategy.split(","),
+                        args.seeds, args.restarts)
+    table = sw.sweep(cells, args.out, executor=args.executor, scheduler=args.scheduler,
+                     workers=args.workers, progress=not args.no_progress)
+    found = sum(table.column("found").to_pylist())
+    print(f"{len(cells)} cells, {table.num_rows} restarts ({found} with an FC grasp): "
+          f"{os.path.join(args.out, 'restarts.parquet')}")
+
+
 def main(argv=None):
     """Entry point; returns the exit status."""
     args = _parser().parse_args(argv)
@@ -109,7 +146,7 @@ def main(argv=None):
 
     _jax.enable_persistent_cache()
     try:
-        {"synth": _synth, "quality": _quality}[args.command](args)
+        {"synth": _synth, "quality": _quality, "sweep": _sweep}[args.command](args)
     except InputError as err:
         print(f"jaxgrasp: error: {err}", file=sys.stderr)
         return 2

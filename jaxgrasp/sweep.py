@@ -1,0 +1,291 @@
+"""Many-seed sweeps: a grid of objects x contact models x strategies x seeds, one cell each.
+
+Every cell is a `synthesize` batch of restarts. A finished cell leaves two files in DIR/cells/,
+its `jaxgrasp.result/1` JSON and its rows as Parquet, each written to a temporary name and
+renamed, Parquet last: a cell counts as done exactly when its Parquet file exists, so a sweep
+killed at any moment (SIGKILL too) and run again recomputes only unfinished cells and never
+reads a partial file. DIR/restarts.parquet, one row per restart in grid order, is rebuilt from
+the finished cells after each one. Restart i of a cell draws only from (seed, i), so the table
+is the same whatever the executor or the number of workers, but for the wall-clock `seconds`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import itertools
+import json
+import os
+import re
+import tempfile
+import time
+
+import numpy as np
+
+from jaxgrasp.contact import ContactModel
+from jaxgrasp.errors import InputError
+
+COLUMNS = ("cell", "object", "fingers", "mu", "cone_edges", "strategy", "seed", "restart", "found",
+           "status", "q_initial", "q_final", "alg1_iterations", "alg2_iterations",
+           "alg1_completions", "seconds", "contacts_initial", "contacts_final")
+EXECUTORS = ("local", "dask")
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One batch of restarts of the grid."""
+
+    object: str
+    fingers: int
+    mu: float
+    cone_edges: int
+    strategy: str
+    seed: int
+    restarts: int
+
+    @property
+    def name(self) -> str:
+        """A file name that identifies the cell (the object path is hashed, not spelled out)."""
+        stem = re.sub(r"[^A-Za-z0-9]+", "-", os.path.splitext(os.path.basename(self.object))[0])
+        tag = hashlib.sha1(self.object.encode()).hexdigest()[:6]
+        return (f"{stem}-{tag}_f{self.fingers}_mu{self.mu:g}_m{self.cone_edges}_"
+                f"{self.strategy}_s{self.seed}_r{self.restarts}")
+
+
+def parse_model(text) -> ContactModel:
+    """FINGERS:MU[:CONE_EDGES] -> ContactModel, e.g. "7:0" or "4:0.2:8"."""
+    parts = str(text).split(":")
+    try:
+        if len(parts) not in (2, 3):
+            raise ValueError
+        fingers, mu = int(parts[0]), float(parts[1])
+        edges = int(parts[2]) if len(parts) == 3 else 8
+    except ValueError:
+        raise InputError(f"a model is FINGERS:MU[:CONE_EDGES], like 7:0 or 4:0.2:8; got {text!r}") from None
+    return ContactModel(fingers, mu, edges)
+
+
+def parse_seeds(spec):
+    """"0:4" -> [0, 1, 2, 3]; "1,5,9" or a list -> those seeds."""
+    if isinstance(spec, (list, tuple)):
+        values = list(spec)
+    elif isinstance(spec, int):
+        values = [spec]
+    else:
+        text = str(spec)
+        try:
+            if ":" in text:
+                start, stop = (int(x) for x in text.split(":"))
+                values = list(range(start, stop))
+            else:
+                values = [int(x) for x in text.split(",")]
+        except ValueError:
+            raise InputError(f"seeds are START:STOP or a comma-separated list, got {spec!r}") from None
+    if not values or not all(isinstance(v, int) and not isinstance(v, bool) for v in values):
+        raise InputError(f"seeds must be a non-empty list of integers, got {spec!r}")
+    return values
+
+
+def grid(objects, models, strategies, seeds, restarts):
+    """The cells of a sweep, in grid order (objects, then models, strategies, seeds)."""
+    if not objects:
+        raise InputError("a sweep needs at least one object")
+    models = [m if isinstance(m, ContactModel) else parse_model(m) for m in models or ["7:0"]]
+    strategies = list(strategies or ["best"])
+    for s in strategies:
+        if s not in ("best", "first"):
+            raise InputError(f"strategy must be best or first, got {s!r}")
+    if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 1:
+        raise InputError(f"restarts must be an integer >= 1, got {restarts!r}")
+    return [Cell(str(o), m.fingers, m.mu, m.cone_edges, s, seed, restarts)
+            for o, m, s, seed in itertools.product(objects, models, strategies, parse_seeds(seeds))]
+
+
+def load_config(path):
+    """A TOML sweep file with the command's keys: objects, model (list), strategy, seeds, restarts."""
+    import tomllib
+
+    try:
+        with open(path, "rb") as f:
+            conf = tomllib.load(f)
+    except FileNotFoundError:
+        raise InputError(f"no such sweep file: {path}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise InputError(f"{path} is not valid TOML: {err}") from None
+    known = {"objects", "model", "models", "strategy", "strategies", "seeds", "restarts"}
+    unknown = set(conf) - known
+    if unknown:
+        raise InputError(f"unknown keys in {path}: {', '.join(sorted(unknown))} (known: {', '.join(sorted(known))})")
+    listify = lambda v: v if isinstance(v, list) else str(v).split(",")  # noqa: E731
+    return grid(listify(conf.get("objects", [])), listify(conf.get("models", conf.get("model", ["7:0"]))),
+                listify(conf.get("strategies", conf.get("strategy", ["best"]))),
+                conf.get("seeds", "0:1"), conf.get("restarts", 32))
+
+
+@functools.lru_cache(maxsize=8)
+def _load(source):
+    import jaxgrasp as jg
+
+    return jg.load_object(source)
+
+
+def run_cell(cell: Cell):
+    """Computes one cell. Returns (rows: dict of column lists, result document)."""
+    import jaxgrasp as jg
+
+    obj = _load(cell.object)
+    model = ContactModel(cell.fingers, cell.mu, cell.cone_edges)
+    start = time.perf_counter()
+    res = jg.synthesize(obj, model, restarts=cell.restarts, seed=cell.seed, strategy=cell.strategy)
+    seconds = (time.perf_counter() - start) / cell.restarts
+    fc, opt = res.fc, res.opt
+    r = cell.restarts
+    rows = {"cell": [cell.name] * r, "object": [cell.object] * r, "fingers": [cell.fingers] * r,
+            "mu": [cell.mu] * r, "cone_edges": [cell.cone_edges] * r, "strategy": [cell.strategy] * r,
+            "seed": [cell.seed] * r, "restart": list(range(r)), "found": fc.found.tolist(),
+            "status": [str(s) for s in fc.status], "q_initial": opt.initial_quality.tolist(),
+            "q_final": opt.quality.tolist(), "alg1_iterations": fc.iterations.tolist(),
+            "alg2_iterations": opt.iterations.tolist(),
+            "alg1_completions": [len(c) for c in fc.completions], "seconds": [seconds] * r,
+            "contacts_initial": [row.tolist() if ok else [] for row, ok in zip(res.initial, fc.found)],
+            "contacts_final": [row.tolist() if ok else [] for row, ok in zip(opt.grasps, fc.found)]}
+    return rows, res.to_dict()
+
+
+def _table(rows):
+    import pyarrow as pa
+
+    schema = pa.schema([("cell", pa.string()), ("object", pa.string()), ("fingers", pa.int64()),
+                        ("mu", pa.float64()), ("cone_edges", pa.int64()), ("strategy", pa.string()),
+                        ("seed", pa.int64()), ("restart", pa.int64()), ("found", pa.bool_()),
+                        ("status", pa.string()), ("q_initial", pa.float64()), ("q_final", pa.float64()),
+                        ("alg1_iterations", pa.int64()), ("alg2_iterations", pa.int64()),
+                        ("alg1_completions", pa.int64()), ("seconds", pa.float64()),
+                        ("contacts_initial", pa.list_(pa.int64())), ("contacts_final", pa.list_(pa.int64()))])
+    return pa.Table.from_pydict({c: rows[c] for c in COLUMNS}, schema=schema)
+
+
+def _atomic_write(path, write):
+    folder = os.path.dirname(path)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _save_cell(out, cell, rows, doc):
+    import pyarrow.parquet as pq
+
+    base = os.path.join(out, "cells", cell.name)
+
+    def write_json(tmp):
+        with open(tmp, "w") as f:
+            json.dump(doc, f)
+
+    _atomic_write(base + ".json", write_json)
+    _atomic_write(base + ".parquet", lambda tmp: pq.write_table(_table(rows), tmp))  # last: "done"
+
+
+def _rebuild_table(out, cells):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    parts = [pq.read_table(os.path.join(out, "cells", c.name + ".parquet")) for c in cells
+             if os.path.exists(os.path.join(out, "cells", c.name + ".parquet"))]
+    table = pa.concat_tables(parts) if parts else _table({c: [] for c in COLUMNS})
+    _atomic_write(os.path.join(out, "restarts.parquet"), lambda tmp: pq.write_table(table, tmp))
+    return table
+
+
+def sweep(cells, out, executor="local", scheduler=None, workers=2, progress=True):
+    """Runs the cells not yet done in `out`, writes their files and the table.
+
+    Args:
+      cells: from grid() or load_config().
+      out: the sweep directory.
+      executor: "local" (cells one after another in this process, each using every core) or
+        "dask" (one task per cell on a dask.distributed cluster: a LocalCluster of `workers`
+        processes, or the scheduler at `scheduler`, e.g. "tcp://HOST:8786").
+    Returns:
+      The pyarrow Table of DIR/restarts.parquet.
+    """
+    if executor not in EXECUTORS:
+        raise InputError(f"executor must be local or dask, got {executor!r}")
+    names = [c.name for c in cells]
+    if len(set(names)) != len(names):
+        raise InputError("the sweep lists the same cell twice")
+    os.makedirs(os.path.join(out, "cells"), exist_ok=True)
+    for stale in os.listdir(os.path.join(out, "cells")):
+        if stale.startswith(".tmp-"):          # left by a killed run: never a result
+            os.unlink(os.path.join(out, "cells", stale))
+    todo = [c for c in cells if not os.path.exists(os.path.join(out, "cells", c.name + ".parquet"))]
+    bar = _Progress(len(cells), len(cells) - len(todo), sum(c.restarts for c in cells),
+                    sum(c.restarts for c in cells) - sum(c.restarts for c in todo), progress)
+    try:
+        for cell, (rows, doc) in _results(todo, executor, scheduler, workers):
+            _save_cell(out, cell, rows, doc)
+            _rebuild_table(out, cells)
+            bar.update(cell.restarts)
+    finally:
+        bar.close()
+    return _rebuild_table(out, cells)
+
+
+def _results(todo, executor, scheduler, workers):
+    if executor == "local":
+        for cell in todo:
+            yield cell, run_cell(cell)
+        return
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise InputError("--executor dask needs dask.distributed: pip install 'jaxgrasp[dask]'") from None
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+    try:
+        with Client(scheduler or cluster) as client:
+            futures = {client.submit(run_cell, cell, pure=False): cell for cell in todo}
+            for future in as_completed(futures):
+                yield futures[future], future.result()
+    except OSError as err:
+        raise InputError(f"cannot reach the dask scheduler {scheduler}: {err}") from None
+    finally:
+        if cluster is not None:
+            cluster.close()
+
+
+class _Progress:
+    """Cells done, restarts per second and time left (tqdm), or nothing."""
+
+    def __init__(self, cells, done, restarts_total, restarts_done, enabled):
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=restarts_total, initial=restarts_done, unit="restart",
+                            desc="sweep", dynamic_ncols=True)
+        self.cells, self.done = cells, done
+        self._describe()
+
+    def _describe(self):
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"cells {self.done}/{self.cells}")
+
+    def update(self, restarts):
+        self.done += 1
+        if self.bar is not None:
+            self.bar.update(restarts)
+            self._describe()
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
