@@ -2,6 +2,9 @@
 
   jaxgrasp synth MESH|NAME [--fingers 7 --mu 0 --cone-edges 8 --restarts 64 --seed 0 ...] --out result.json
   jaxgrasp quality MESH|NAME --contacts i1,i2,... [--fingers ... --mu ... --cone-edges ...]
+  jaxgrasp sweep [CONFIG.toml] [--objects ... --model F:MU[:M] ... --seeds 0:4] --out DIR
+  jaxgrasp plot DIR_OR_RESULT --out FIGDIR
+  jaxgrasp show RESULT --restart K --out grasp.png
 
 Bad input prints one line, `jaxgrasp: error: ...`, and exits with status 2.
 """
@@ -79,6 +82,16 @@ def _parser():
     sweep.add_argument("--out", required=True, metavar="DIR")
     sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    plot = sub.add_parser("plot", help="figures of a sweep or a result file (PNG and SVG)")
+    plot.add_argument("source", metavar="DIR_OR_RESULT", help="a sweep directory or a result JSON")
+    plot.add_argument("--out", required=True, metavar="FIGDIR")
+
+    show = sub.add_parser("show", help="a picture of one restart's initial and final grasp")
+    show.add_argument("result", metavar="RESULT", help="a jaxgrasp.result/1 JSON file")
+    show.add_argument("--restart", type=int, default=0, metavar="K")
+    show.add_argument("--mesh", default=None, help="draw this mesh's triangles instead of the points")
+    show.add_argument("--out", required=True, metavar="grasp.png")
+
     quality = sub.add_parser("quality", help="the largest-ball quality of one grasp")
     object_and_model(quality, "contacts per grasp (default: the number given to --contacts)")
     quality.add_argument("--contacts", required=True, metavar="I1,I2,...",
@@ -139,6 +152,19 @@ def _sweep(args):
           f"{os.path.join(args.out, 'restarts.parquet')}")
 
 
+def _plot(args):
+    from jaxgrasp.figures import plot_results
+
+    for path in plot_results(args.source, args.out):
+        print(f"wrote {path}")
+
+
+def _show(args):
+    from jaxgrasp.figures import show_grasp
+
+    print(f"wrote {show_grasp(args.result, args.restart, args.out, object_mesh=args.mesh)}")
+
+
 def main(argv=None):
     """Entry point; returns the exit status."""
     args = _parser().parse_args(argv)
@@ -146,7 +172,8 @@ def main(argv=None):
 
     _jax.enable_persistent_cache()
     try:
-        {"synth": _synth, "quality": _quality, "sweep": _sweep}[args.command](args)
+        {"synth": _synth, "quality": _quality, "sweep": _sweep, "plot": _plot,
+         "show": _show}[args.command](args)
     except InputError as err:
         print(f"jaxgrasp: error: {err}", file=sys.stderr)
         return 2
