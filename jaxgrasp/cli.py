@@ -162,7 +162,31 @@ def _plot(args):
 def _show(args):
     from jaxgrasp.figures import show_grasp
 
-    print(f"wrote {show_grasp(args.result, args.restart, args.out, object_mesh=args.mesh)}")
+    mesh = args.mesh if args.mesh is not None else _source_mesh(args.result)
+    print(f"wrote {show_grasp(args.result, args.restart, args.out, object_mesh=mesh)}")
+
+
+def _source_mesh(result_path):
+    """The mesh a result came from, when it can still be found (a built-in or a file that is
+    there): triangles read better than the result's points. None otherwise."""
+    import json
+
+    import jaxgrasp as jg
+    from jaxgrasp.objects import BUILTIN_OBJECTS
+
+    try:
+        with open(result_path) as f:
+            obj = json.load(f)["object"]
+        source = obj["source"]
+        if source in BUILTIN_OBJECTS or os.path.isfile(source):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                loaded = jg.load_object(source)
+            if loaded.n_points == obj["n_points"]:
+                return loaded.mesh
+    except (OSError, ValueError, KeyError, TypeError):
+        pass  # show_grasp reports a bad result file itself
+    return None
 
 
 def main(argv=None):

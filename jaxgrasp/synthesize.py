@@ -31,6 +31,7 @@ class SynthesisResult:
       initial: (R, n) int, the completion each restart's Algorithm 2 started from (-1: none).
       timing: compile_s, alg1_s, alg2_s (wall time after compilation), total_s.
       first_restart: index of the first restart (chunks of a larger run).
+      settings: the arguments that made it (seed, strategy, mode, initial, iteration limits).
     """
 
     object: object
@@ -40,6 +41,7 @@ class SynthesisResult:
     initial: np.ndarray
     timing: dict
     first_restart: int = 0
+    settings: dict = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """The `jaxgrasp.result/1` document (plain JSON types)."""
@@ -51,6 +53,7 @@ class SynthesisResult:
                        "torque_scale": obj.torque_scale,
                        "points": obj.points.tolist(), "normals": obj.normals.tolist()},
             "model": {"fingers": model.fingers, "mu": model.mu, "cone_edges": model.cone_edges},
+            "settings": dict(self.settings),
             "runs": [self._run(r) for r in range(len(self.initial))],
             "timing": dict(self.timing),
         }
@@ -150,7 +153,10 @@ def synthesize(obj, model: ContactModel, restarts=64, seed=0, initial="random", 
     compile_s = _jax.COMPILE_SECONDS[0] - compiled_before
     timing = {"compile_s": compile_s, "alg1_s": middle - start - compile_1,
               "alg2_s": end - middle - (compile_s - compile_1), "total_s": end - start}
-    return SynthesisResult(obj, model, fc, opt, grasps, timing, int(first_restart))
+    settings = {"seed": int(seed), "strategy": strategy, "mode": mode, "initial": initial,
+                "max_iter_fc": int(max_iter_fc), "max_iter_opt": int(max_iter_opt),
+                "first_restart": int(first_restart)}
+    return SynthesisResult(obj, model, fc, opt, grasps, timing, int(first_restart), settings)
 
 
 def _best_completions(obj, model, fc):
