@@ -194,6 +194,7 @@ def _layout(extent, elev, azim):
     (u0, u1), (v0, v1) = [(np.min(unit @ d), np.max(unit @ d)) for d in (right, up)]
     inch = min(4.4 / (v1 - v0), 5.0 / (u1 - u0))               # inches per box unit
     w, h, side = inch * (u1 - u0), inch * (v1 - v0), 1.76 * inch
+    w = max(w, 2.8)  # a tall, narrow object still leaves room for the titles
     width, height = 2 * w + 0.8, h + 1.65
     rects, titles = [], []
     for x in (0.15 + w / 2, 0.65 + 1.5 * w):                   # the objects' centres
