@@ -1,0 +1,437 @@
+"""Benchmark of jaxgrasp against plain NumPy/SciPy references (scripts/bench_reference.py).
+
+    python scripts/bench.py [--quick] [--only W1,W2,W3,W4] [--repeats 3] [--ref-budget 60]
+                            [--w2-restarts 100] [--w2-repeats 1] [--json PATH]
+
+Workloads (full sizes; --quick shrinks the restarts and subsamples the objects, and only checks
+that everything runs: CI uses it and asserts nothing about time):
+  W1  built-in "knight" (4750 points), frictionless, 7 fingers, 1000 restarts, strategy "best".
+  W2  "knight", mu 0.2, 8 cone edges, 4 fingers, --w2-restarts (100) restarts, strategies
+      "first" and "best" (slow: about 2 s a restart; run in chunks that print progress).
+  W3  the original 62,500-face Staunton knight (not watertight: torques about the surface
+      centroid), frictionless, 7 fingers, 200 restarts; and a scaling table of seconds per
+      restart over N = 1.6k (box), 4.75k (knight), 16k (YCB cracker box), 62.5k (original
+      knight) and 250k points (the original knight subdivided once by trimesh).
+  W4  jg.quality throughput: 100,000 random 7-finger frictionless grasps and 10,000 random
+      4-finger frictional (mu 0.2, m 8) grasps on the knight, against a ConvexHull loop.
+
+Each workload runs in a fresh worker process, so that its peak memory is its own: "peak RSS" is
+the worker's resident-set high-water (resource.getrusage ru_maxrss) when the jaxgrasp timings
+end, before any reference runs; "ref peak" is the tracemalloc peak (Python and NumPy allocations,
+not Qhull's own) of the reference's first restart. "compile s" is res.timing["compile_s"] of the
+first call (for jg.quality, which reports none: the first call's excess over the median);
+"first-call s" is that call's whole wall time; "run s" is the median over --repeats later calls.
+
+The ratio is reference seconds per restart / jaxgrasp seconds per restart, for the phase the row
+names: the references implement Algorithm 2 only (and W4 the quality), so they are compared with
+res.timing["alg2_s"]; the references start from the library's own initial grasps (res.initial),
+run one restart at a time until --ref-budget seconds are spent (at least one restart), and are
+averaged per restart. jaxgrasp runs restarts on one thread per core, the references on one.
+Agreement ("best" only): the reference reaches the library's final quality within 1e-9 relative.
+Exact ties between swaps are common and the library breaks them by rounding, so the reference
+is handed the library's path (from jg.optimize with max_iter=1, step by step, untimed) and, when
+the library's swap is among its own tied best swaps, takes that one; any other library swap is
+never taken. "first" orders candidates differently on each side (the library by quality bound
+for frictional grasps), so its timings carry no agreement claim.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+import warnings
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+MESHES = next((p for p in (os.path.join(HERE, "..", "..", "shared", "meshes"), "/work/shared/meshes")
+               if os.path.isdir(p)), "/work/shared/meshes")
+ORIGINAL_KNIGHT = os.path.join(MESHES, "knight", "staunton_knight_original.stl")
+CRACKER_BOX = os.path.join(MESHES, "ycb", "003_cracker_box", "textured.obj")
+WORKLOADS = ("W1", "W2", "W3", "W4")
+QUALITY_RTOL = 1e-9
+
+
+def log(*parts):
+    print(*parts, file=sys.stderr, flush=True)
+
+
+def peak_rss_mib():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+
+
+def median(xs):
+    return float(np.median(xs)) if len(xs) else float("nan")
+
+
+# ---------------------------------------------------------------------------------- objects
+def load(source, n_quick=None, quick=False):
+    """A GraspObject; under --quick a seeded random subsample of n_quick of its points."""
+    import jaxgrasp as jg
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", jg.CentreWarning)
+        obj = jg.load_object(source)
+    for w in caught:
+        log(f"  warning: {str(w.message)[:160]}...")
+    label = short(obj.source)
+    if quick and n_quick and n_quick < obj.n_points:
+        idx = np.sort(np.random.default_rng(0).choice(obj.n_points, n_quick, replace=False))
+        obj = jg.GraspObject.from_points(obj.points[idx], obj.normals[idx], obj.center,
+                                         source=f"{label}[{n_quick} of {obj.n_points}]")
+    return obj
+
+
+def short(source):
+    return os.path.basename(source) if os.path.sep in source else source
+
+
+def subdivided_knight(times=1):
+    import trimesh
+    mesh = trimesh.load(ORIGINAL_KNIGHT, force="mesh")
+    for _ in range(times):
+        mesh = mesh.subdivide()
+    return mesh
+
+
+# ---------------------------------------------------------------------------- jaxgrasp side
+def synth(obj, model, restarts, strategy, chunk=None, label=""):
+    """jg.synthesize over `restarts`, in chunks of `chunk` (first_restart=) with progress lines."""
+    import jaxgrasp as jg
+    chunk = chunk or restarts
+    parts, start = [], time.perf_counter()
+    for first in range(0, restarts, chunk):
+        parts.append(jg.synthesize(obj, model, restarts=min(chunk, restarts - first), seed=0,
+                                   strategy=strategy, first_restart=first))
+        if chunk < restarts:
+            log(f"  [{label}] {min(first + chunk, restarts)}/{restarts} restarts, "
+                f"{time.perf_counter() - start:.1f} s")
+    timing = {k: sum(p.timing[k] for p in parts) for k in parts[0].timing}
+    cat = lambda f: np.concatenate([f(p) for p in parts])  # noqa: E731
+    return dict(timing=timing, initial=cat(lambda p: p.initial), found=cat(lambda p: p.fc.found),
+                grasps=cat(lambda p: p.opt.grasps), quality=cat(lambda p: p.opt.quality),
+                iterations=cat(lambda p: p.opt.iterations))
+
+
+def time_synth(obj, model, restarts, strategy, repeats, warmup_restarts=None, chunk=None, label=""):
+    """First call (compile), then `repeats` timed calls. Returns (last result, timing dict)."""
+    first = synth(obj, model, warmup_restarts or restarts, strategy, None, label)
+    runs = [synth(obj, model, restarts, strategy, chunk, label) for _ in range(max(1, repeats))]
+    t = dict(compile_s=first["timing"]["compile_s"], first_s=first["timing"]["total_s"],
+             run_s=median([r["timing"]["total_s"] for r in runs]),
+             alg1_s=median([r["timing"]["alg1_s"] for r in runs]),
+             alg2_s=median([r["timing"]["alg2_s"] for r in runs]),
+             calls_s=[round(r["timing"]["total_s"], 4) for r in runs])
+    return runs[-1], t
+
+
+def library_paths(obj, model, grasps, strategy):
+    """The library's grasp after each swap, per restart, from jg.optimize(max_iter=1) chained."""
+    import jaxgrasp as jg
+    g = np.array(grasps)
+    paths = [[row.copy()] for row in g]
+    while True:
+        step = jg.optimize(obj, model, g, strategy=strategy, max_iter=1)
+        moved = np.flatnonzero(step.iterations > 0)
+        if len(moved) == 0:
+            return paths, step.grasps
+        for r in moved:
+            paths[r].append(step.grasps[r].copy())
+        g = step.grasps
+
+
+# --------------------------------------------------------------------------- reference side
+def reference_alg2(obj, model, res, strategy, budget, label):
+    """Runs the reference Algorithm 2 from res["initial"] within `budget` seconds."""
+    import jaxgrasp as jg
+    import bench_reference as ref
+    if budget <= 0:
+        return {}
+    table = ref.wrench_table(obj.points, jg.cone_edges(obj, model), obj.center, obj.torque_scale)
+    alive = np.flatnonzero(res["found"])
+    compare = strategy == "best"
+    times, agree, same_sets, ties, chain_bad, peak = [], 0, 0, 0, 0, None
+    spent, paths, said = 0.0, {}, 0.0
+    for i, r in enumerate(alive):
+        if spent >= budget:
+            break
+        follow = None
+        if compare:
+            if r not in paths:  # the library's paths, a few restarts at a time, untimed
+                rows = alive[i:i + (16 if model.simplex else 1)]
+                found, finals = library_paths(obj, model, res["initial"][rows], strategy)
+                paths.update((row, (path, final)) for row, path, final in zip(rows, found, finals))
+            follow, final = paths.pop(r)
+            chain_bad += int(not np.array_equal(final, res["grasps"][r]))
+        if peak is None:
+            tracemalloc.start()
+        start = time.perf_counter()
+        if model.simplex:
+            run = ref.simplex_alg2(table[:, 0], res["initial"][r], strategy, follow=follow)
+        else:
+            run = ref.hull_alg2(table, res["initial"][r], strategy, follow=follow)
+        times.append(time.perf_counter() - start)
+        spent += times[-1]
+        if peak is None:
+            peak = tracemalloc.get_traced_memory()[1] / 2**20
+            tracemalloc.stop()
+        q = res["quality"][r]
+        agree += int(abs(run.quality - q) <= QUALITY_RTOL * abs(q))
+        same_sets += int(set(run.grasp.tolist()) == set(res["grasps"][r].tolist()))
+        ties += int(run.first_tie is not None)
+        if spent - said >= 15 or len(times) == 1:
+            said = spent
+            log(f"  [{label} reference] {len(times)} restarts, {spent:.1f} s")
+    k = len(times)
+    out = dict(ref_restarts=k, ref_s_per_restart=sum(times) / k if k else float("nan"),
+               ref_peak_mib=peak)
+    if compare and k:
+        out["agreement"] = (f"{agree}/{k} same Q, {same_sets}/{k} same contacts, "
+                            f"{ties} tied (broken toward the library)"
+                            + (f", {chain_bad} max_iter=1 chains off the real run" if chain_bad else ""))
+        out["agree"] = agree
+    elif k:
+        out["agreement"] = "not compared (candidate orders differ)"
+    return out
+
+
+# -------------------------------------------------------------------------------- workloads
+def synth_rows(name, obj, model, restarts, strategy, args, ref_budget, **kw):
+    res, t = time_synth(obj, model, restarts, strategy, kw.pop("repeats", args.repeats), **kw)
+    rss = peak_rss_mib()
+    found = res["found"]
+    base = dict(workload=name, object=short(obj.source), n_points=obj.n_points,
+                fingers=model.fingers, mu=model.mu, cone_edges=model.cone_edges, strategy=strategy,
+                restarts=restarts, compile_s=t["compile_s"],
+                first_call_s=t["first_s"], calls_s=t["calls_s"], peak_rss_mib=rss,
+                mean_final_q=float(res["quality"][found].mean()) if found.any() else 0.0,
+                found=int(found.sum()), mean_alg2_iterations=float(res["iterations"][found].mean()))
+    both = dict(base, phase="Alg.1+2", run_s=t["run_s"])
+    alg2 = dict(base, phase="Alg.2", run_s=t["alg2_s"])
+    alg2.update(reference_alg2(obj, model, res, strategy, ref_budget, f"{name} {strategy}"))
+    return [both, alg2]
+
+
+def w1(args):
+    import jaxgrasp as jg
+    obj = load("knight", 1000, args.quick)
+    return synth_rows("W1", obj, jg.ContactModel(7), 32 if args.quick else 1000, "best", args,
+                      args.ref_budget)
+
+
+def w2(args):
+    import jaxgrasp as jg
+    obj = load("knight", 80, args.quick)
+    model = jg.ContactModel(4, mu=0.2, cone_edges=8)
+    restarts = 2 if args.quick else args.w2_restarts
+    rows = []
+    for strategy in ("first", "best"):
+        rows += synth_rows("W2", obj, model, restarts, strategy, args, args.ref_budget,
+                           repeats=args.w2_repeats, warmup_restarts=1,
+                           chunk=max(1, math.ceil(restarts / 4)), label=f"W2 {strategy}")
+    return rows
+
+
+SCALING = [("box", "box", 200), ("knight", "knight", 200), ("YCB cracker box", CRACKER_BOX, 100),
+           ("original knight", ORIGINAL_KNIGHT, 50), ("original knight subdivided", None, 20)]
+
+
+def w3(args):
+    import jaxgrasp as jg
+    model = jg.ContactModel(7)
+    obj = load(ORIGINAL_KNIGHT, 2400, args.quick)  # the size of its quick scaling row: one compile
+    return synth_rows("W3", obj, model, 16 if args.quick else 200, "best", args, args.ref_budget)
+
+
+def w3_scaling(args):
+    """The scaling table, in its own worker, smallest N first (so the RSS high-water is the
+    current size's)."""
+    import jaxgrasp as jg
+    model, scaling = jg.ContactModel(7), []
+    for i, (label, source, restarts) in enumerate(SCALING):
+        source = subdivided_knight() if source is None else source
+        obj = load(source, 300 * 2**i, args.quick)
+        restarts = 8 if args.quick else restarts
+        res, t = time_synth(obj, model, restarts, "best", args.repeats, label=label)
+        row = dict(object=label, n_points=obj.n_points, restarts=restarts, compile_s=t["compile_s"],
+                   s_per_restart=t["run_s"] / restarts, alg1_s_per_restart=t["alg1_s"] / restarts,
+                   alg2_s_per_restart=t["alg2_s"] / restarts, peak_rss_mib=peak_rss_mib(),
+                   mean_alg2_iterations=float(res["iterations"][res["found"]].mean()))
+        row.update(reference_alg2(obj, model, res, "best", args.ref_budget / len(SCALING), label))
+        scaling.append(row)
+        log(f"  [W3 scaling] {label}: N={obj.n_points}, {1e3 * row['s_per_restart']:.1f} ms/restart")
+    return [], scaling
+
+
+def random_grasps(rng, n_points, count, fingers):
+    """(count, fingers) uniform random grasps with distinct contacts in each row."""
+    g = rng.integers(0, n_points, (count, fingers))
+    while True:
+        s = np.sort(g, axis=1)
+        bad = np.flatnonzero(np.any(s[:, 1:] == s[:, :-1], axis=1))
+        if len(bad) == 0:
+            return g
+        g[bad] = rng.integers(0, n_points, (len(bad), fingers))
+
+
+def w4(args):
+    import jaxgrasp as jg
+    import bench_reference as ref
+    obj, rng, rows = load("knight"), np.random.default_rng(0), []
+    for model, count in [(jg.ContactModel(7), 2000 if args.quick else 100_000),
+                         (jg.ContactModel(4, mu=0.2, cone_edges=8), 200 if args.quick else 10_000)]:
+        grasps = random_grasps(rng, obj.n_points, count, model.fingers)
+        walls = []
+        for _ in range(1 + max(1, args.repeats)):  # the first call compiles
+            start = time.perf_counter()
+            q = jg.quality(obj, model, grasps)
+            walls.append(time.perf_counter() - start)
+        row = dict(workload="W4", phase="quality", object=obj.source, n_points=obj.n_points,
+                   fingers=model.fingers, mu=model.mu, cone_edges=model.cone_edges, strategy="-",
+                   restarts=count, unit="grasps", compile_s=max(0.0, walls[0] - median(walls[1:])),
+                   first_call_s=walls[0], run_s=median(walls[1:]), calls_s=walls[1:],
+                   peak_rss_mib=peak_rss_mib(), mean_final_q=float(q.mean()),
+                   fc_fraction=float(np.mean(q > 0)))
+        rows.append((row, model, grasps, q))
+    for row, model, grasps, q in rows:  # the references, after every jaxgrasp timing (RSS)
+        if args.ref_budget <= 0:
+            continue
+        table = ref.wrench_table(obj.points, jg.cone_edges(obj, model), obj.center, obj.torque_scale)
+        done, spent, peak, qs = 0, 0.0, None, []
+        while done < len(grasps) and spent < args.ref_budget / 2:
+            if peak is None:
+                tracemalloc.start()
+            start = time.perf_counter()
+            qs.append(ref.quality_loop(table, grasps[done:done + 500]))
+            spent += time.perf_counter() - start
+            if peak is None:
+                peak = tracemalloc.get_traced_memory()[1] / 2**20
+                tracemalloc.stop()
+            done += len(qs[-1])
+        agree = int(np.sum(np.abs(np.concatenate(qs) - q[:done]) <= QUALITY_RTOL * q[:done] + 1e-15))
+        row.update(ref_restarts=done, ref_s_per_restart=spent / done, ref_peak_mib=peak,
+                   agreement=f"{agree}/{done} same Q", agree=agree)
+    return [row for row, *_ in rows]
+
+
+# ------------------------------------------------------------------------------- the report
+def fmt(x, spec):
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+
+
+def print_tables(rows, scaling):
+    head = ("| workload | object (N) | model | strategy | phase | restarts | compile s | first-call s "
+            "| run s | s/restart | restarts/s | peak RSS MiB | mean final Q | ref s/restart (restarts) "
+            "| ref peak MiB | ratio ref/jaxgrasp | agreement |")
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    for r in rows:
+        per = r["run_s"] / r["restarts"]
+        model = f"{r['fingers']}f " + (f"mu {r['mu']:g} m {r['cone_edges']}" if r["mu"] else "frictionless")
+        ref = r.get("ref_s_per_restart")
+        unit = " grasps" if r.get("unit") else ""
+        print(f"| {r['workload']} | {r['object']} ({r['n_points']}) | {model} | {r['strategy']} "
+              f"| {r['phase']} | {r['restarts']}{unit} | {fmt(r['compile_s'], '.2f')} "
+              f"| {fmt(r['first_call_s'], '.2f')} | {fmt(r['run_s'], '.3f')} | {per:.3g} "
+              f"| {1 / per:.4g} | {r['peak_rss_mib']:.0f} | {fmt(r['mean_final_q'], '.4g')} "
+              f"| {fmt(ref, '.3g')} ({r.get('ref_restarts', 0)}) | {fmt(r.get('ref_peak_mib'), '.1f')} "
+              f"| {fmt(ref / per if ref else None, '.3g')} | {r.get('agreement', '-')} |")
+    print("\nratio = reference s/restart / jaxgrasp s/restart of the row's phase (the references "
+          "implement Algorithm 2 and the quality only); peak RSS: the worker process's high-water "
+          "(getrusage) before its references ran; ref peak: tracemalloc over the first reference "
+          "restart; agreement: final quality within 1e-9 relative (ties between equally good swaps "
+          "are broken toward the library's choice, see the module docstring).")
+    if not scaling:
+        return
+    print("\nScaling (W3): frictionless, 7 fingers, strategy best; seconds per restart after "
+          "compilation (median of the repeats); growth relative to the smallest N\n")
+    print("| object | N | restarts | compile s | s/restart | Alg.1 s/restart | Alg.2 s/restart "
+          "| N / N0 | time / time0 | exponent vs previous | peak RSS MiB | Alg.2 iterations "
+          "| ref Alg.2 s/restart (restarts) | ratio (Alg.2) | agreement |")
+    print("|" + "---|" * 15)
+    n0, t0, prev = scaling[0]["n_points"], scaling[0]["s_per_restart"], None
+    for s in scaling:
+        slope = (math.log(s["s_per_restart"] / prev[1]) / math.log(s["n_points"] / prev[0])
+                 if prev else None)
+        ref = s.get("ref_s_per_restart")
+        print(f"| {s['object']} | {s['n_points']} | {s['restarts']} | {s['compile_s']:.2f} "
+              f"| {s['s_per_restart']:.4g} | {s['alg1_s_per_restart']:.3g} "
+              f"| {s['alg2_s_per_restart']:.3g} | {s['n_points'] / n0:.3g} "
+              f"| {s['s_per_restart'] / t0:.3g} | {fmt(slope, '.2f')} | {s['peak_rss_mib']:.0f} "
+              f"| {s['mean_alg2_iterations']:.1f} | {fmt(ref, '.3g')} ({s.get('ref_restarts', 0)}) "
+              f"| {fmt(ref / s['alg2_s_per_restart'] if ref else None, '.3g')} "
+              f"| {s.get('agreement', '-')} |")
+        prev = (s["n_points"], s["s_per_restart"])
+
+
+def worker(args):
+    out = {"W1": w1, "W2": w2, "W3": w3, "W3-scaling": w3_scaling, "W4": w4}[args.worker](args)
+    rows, scaling = out if isinstance(out, tuple) else (out, [])
+    with open(args.worker_out, "w") as f:
+        json.dump({"rows": rows, "scaling": scaling}, f)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="tiny sizes (CI: it only has to run)")
+    parser.add_argument("--only", default=",".join(WORKLOADS), help="e.g. W1,W4")
+    parser.add_argument("--repeats", type=int, default=None,
+                        help="timed calls after the first (default 3, --quick 1)")
+    parser.add_argument("--ref-budget", type=float, default=60.0,
+                        help="seconds for each reference (0: no references)")
+    parser.add_argument("--w2-restarts", type=int, default=100)
+    parser.add_argument("--w2-repeats", type=int, default=1, help="timed W2 runs (they are slow)")
+    parser.add_argument("--json", default=None, help="also write the rows here")
+    parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--worker-out", default=None, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.quick and args.ref_budget == parser.get_default("ref_budget"):
+        args.ref_budget = 3.0
+    if args.repeats is None:
+        args.repeats = 1 if args.quick else 3
+    if args.worker:
+        return worker(args)
+    chosen = [w.strip().upper() for w in args.only.split(",") if w.strip()]
+    unknown = [w for w in chosen if w not in WORKLOADS]
+    if unknown:
+        parser.error(f"unknown workloads {unknown}: choose from {', '.join(WORKLOADS)}")
+    rows, scaling, failed = [], [], []
+    for name in [part for w in chosen for part in ([w, "W3-scaling"] if w == "W3" else [w])]:
+        log(f"{name}: running in a worker process")
+        start = time.perf_counter()
+        with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as tmp:
+            path = tmp.name
+        try:
+            done = subprocess.run([sys.executable, os.path.abspath(__file__), *sys.argv[1:],
+                                   "--worker", name, "--worker-out", path])
+            if done.returncode != 0:
+                failed.append(name)
+                continue
+            with open(path) as f:
+                got = json.load(f)
+        finally:
+            os.unlink(path)
+        rows += got["rows"]
+        scaling += got["scaling"]
+        log(f"{name}: done in {time.perf_counter() - start:.1f} s")
+    print_tables(rows, scaling)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"rows": rows, "scaling": scaling, "argv": sys.argv[1:],
+                       "quick": args.quick}, f, indent=1)
+    if failed:
+        log(f"failed workloads: {', '.join(failed)}")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
