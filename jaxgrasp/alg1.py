@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 import typing
+import weakref
 
 import jax
 import jax.numpy as jnp
@@ -254,6 +255,17 @@ def fc_possible(table) -> bool:
     return bool(res.status == 0 and -res.fun > CLASSIFY_TOL / k)
 
 
+# One LP per object and model, not per call: at 250k points it takes longer than a restart.
+_FC_POSSIBLE = weakref.WeakKeyDictionary()
+
+
+def _fc_possible_cached(obj, model, table):
+    answers = _FC_POSSIBLE.setdefault(obj, {})
+    if model not in answers:
+        answers[model] = fc_possible(table)
+    return answers[model]
+
+
 @_jax.x64
 def find_fc_grasps(obj, model: ContactModel, restarts=64, seed=0, mode="any", max_iter=1000,
                    first_restart=0) -> FCResult:
@@ -279,7 +291,7 @@ def find_fc_grasps(obj, model: ContactModel, restarts=64, seed=0, mode="any", ma
         raise InputError(f"{n} fingers need at least {n} points, the object has {obj.n_points}")
     table = object_wrenches(obj, model)
     keys = restart_keys(int(seed), int(first_restart), restarts)
-    if not fc_possible(table):
+    if not _fc_possible_cached(obj, model, table):
         return _nothing(restarts, n, obj.n_points)
     if model.simplex:
         wrenches = jnp.asarray(table[:, 0, :])

@@ -7,7 +7,9 @@ Workloads (full sizes; --quick shrinks the restarts and subsamples the objects, 
 that everything runs: CI uses it and asserts nothing about time):
   W1  built-in "knight" (4750 points), frictionless, 7 fingers, 1000 restarts, strategy "best".
   W2  "knight", mu 0.2, 8 cone edges, 4 fingers, --w2-restarts (100) restarts, strategies
-      "first" and "best" (slow: about 2 s a restart; run in chunks that print progress).
+      "first" and "best" (about 1 s a restart: run in four chunks that print progress, after a
+      one-restart call that compiles; --w2-repeats timed runs). One reference restart of "best"
+      takes minutes (a Qhull hull for every candidate swap), so W2 runs for about ten minutes.
   W3  the original 62,500-face Staunton knight (not watertight: torques about the surface
       centroid), frictionless, 7 fingers, 200 restarts; and a scaling table of seconds per
       restart over N = 1.6k (box), 4.75k (knight), 16k (YCB cracker box), 62.5k (original
@@ -47,7 +49,6 @@ import sys
 import tempfile
 import time
 import tracemalloc
-import warnings
 
 import numpy as np
 
@@ -77,11 +78,7 @@ def median(xs):
 def load(source, n_quick=None, quick=False):
     """A GraspObject; under --quick a seeded random subsample of n_quick of its points."""
     import jaxgrasp as jg
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", jg.CentreWarning)
-        obj = jg.load_object(source)
-    for w in caught:
-        log(f"  warning: {str(w.message)[:160]}...")
+    obj = jg.load_object(source)  # a CentreWarning, where it is due, goes to stderr
     label = short(obj.source)
     if quick and n_quick and n_quick < obj.n_points:
         idx = np.sort(np.random.default_rng(0).choice(obj.n_points, n_quick, replace=False))
@@ -115,7 +112,7 @@ def synth(obj, model, restarts, strategy, chunk=None, label=""):
             log(f"  [{label}] {min(first + chunk, restarts)}/{restarts} restarts, "
                 f"{time.perf_counter() - start:.1f} s")
     timing = {k: sum(p.timing[k] for p in parts) for k in parts[0].timing}
-    cat = lambda f: np.concatenate([f(p) for p in parts])  # noqa: E731
+    cat = lambda f: np.concatenate([f(p) for p in parts])
     return dict(timing=timing, initial=cat(lambda p: p.initial), found=cat(lambda p: p.fc.found),
                 grasps=cat(lambda p: p.opt.grasps), quality=cat(lambda p: p.opt.quality),
                 iterations=cat(lambda p: p.opt.iterations))
@@ -151,8 +148,9 @@ def library_paths(obj, model, grasps, strategy):
 # --------------------------------------------------------------------------- reference side
 def reference_alg2(obj, model, res, strategy, budget, label):
     """Runs the reference Algorithm 2 from res["initial"] within `budget` seconds."""
-    import jaxgrasp as jg
     import bench_reference as ref
+
+    import jaxgrasp as jg
     if budget <= 0:
         return {}
     table = ref.wrench_table(obj.points, jg.cone_edges(obj, model), obj.center, obj.torque_scale)
@@ -247,7 +245,7 @@ SCALING = [("box", "box", 200), ("knight", "knight", 200), ("YCB cracker box", C
 def w3(args):
     import jaxgrasp as jg
     model = jg.ContactModel(7)
-    obj = load(ORIGINAL_KNIGHT, 2400, args.quick)  # the size of its quick scaling row: one compile
+    obj = load(ORIGINAL_KNIGHT, 2000, args.quick)
     return synth_rows("W3", obj, model, 16 if args.quick else 200, "best", args, args.ref_budget)
 
 
@@ -256,16 +254,17 @@ def w3_scaling(args):
     current size's)."""
     import jaxgrasp as jg
     model, scaling = jg.ContactModel(7), []
-    for i, (label, source, restarts) in enumerate(SCALING):
+    sizes = SCALING[::2] if args.quick else SCALING  # --quick: three sizes, three compilations
+    for i, (label, source, restarts) in enumerate(sizes):
         source = subdivided_knight() if source is None else source
-        obj = load(source, 300 * 2**i, args.quick)
+        obj = load(source, 400 * 3**i, args.quick)
         restarts = 8 if args.quick else restarts
         res, t = time_synth(obj, model, restarts, "best", args.repeats, label=label)
         row = dict(object=label, n_points=obj.n_points, restarts=restarts, compile_s=t["compile_s"],
                    s_per_restart=t["run_s"] / restarts, alg1_s_per_restart=t["alg1_s"] / restarts,
                    alg2_s_per_restart=t["alg2_s"] / restarts, peak_rss_mib=peak_rss_mib(),
                    mean_alg2_iterations=float(res["iterations"][res["found"]].mean()))
-        row.update(reference_alg2(obj, model, res, "best", args.ref_budget / len(SCALING), label))
+        row.update(reference_alg2(obj, model, res, "best", args.ref_budget / len(sizes), label))
         scaling.append(row)
         log(f"  [W3 scaling] {label}: N={obj.n_points}, {1e3 * row['s_per_restart']:.1f} ms/restart")
     return [], scaling
@@ -283,8 +282,9 @@ def random_grasps(rng, n_points, count, fingers):
 
 
 def w4(args):
-    import jaxgrasp as jg
     import bench_reference as ref
+
+    import jaxgrasp as jg
     obj, rng, rows = load("knight"), np.random.default_rng(0), []
     for model, count in [(jg.ContactModel(7), 2000 if args.quick else 100_000),
                          (jg.ContactModel(4, mu=0.2, cone_edges=8), 200 if args.quick else 10_000)]:
@@ -327,23 +327,31 @@ def fmt(x, spec):
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
 
 
+def markdown(header, rows):
+    print("\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+                    + ["| " + " | ".join(map(str, r)) + " |" for r in rows]))
+
+
+def ref_cells(r, per):
+    ref = r.get("ref_s_per_restart")
+    return [f"{fmt(ref, '.3g')} ({r.get('ref_restarts', 0)})",
+            fmt(ref / per if ref else None, ".3g"), r.get("agreement", "-")]
+
+
 def print_tables(rows, scaling):
-    head = ("| workload | object (N) | model | strategy | phase | restarts | compile s | first-call s "
-            "| run s | s/restart | restarts/s | peak RSS MiB | mean final Q | ref s/restart (restarts) "
-            "| ref peak MiB | ratio ref/jaxgrasp | agreement |")
-    print(head)
-    print("|" + "---|" * (head.count("|") - 1))
+    cells = []
     for r in rows:
         per = r["run_s"] / r["restarts"]
-        model = f"{r['fingers']}f " + (f"mu {r['mu']:g} m {r['cone_edges']}" if r["mu"] else "frictionless")
-        ref = r.get("ref_s_per_restart")
-        unit = " grasps" if r.get("unit") else ""
-        print(f"| {r['workload']} | {r['object']} ({r['n_points']}) | {model} | {r['strategy']} "
-              f"| {r['phase']} | {r['restarts']}{unit} | {fmt(r['compile_s'], '.2f')} "
-              f"| {fmt(r['first_call_s'], '.2f')} | {fmt(r['run_s'], '.3f')} | {per:.3g} "
-              f"| {1 / per:.4g} | {r['peak_rss_mib']:.0f} | {fmt(r['mean_final_q'], '.4g')} "
-              f"| {fmt(ref, '.3g')} ({r.get('ref_restarts', 0)}) | {fmt(r.get('ref_peak_mib'), '.1f')} "
-              f"| {fmt(ref / per if ref else None, '.3g')} | {r.get('agreement', '-')} |")
+        friction = f"mu {r['mu']:g} m {r['cone_edges']}" if r["mu"] else "frictionless"
+        cells.append([r["workload"], f"{r['object']} ({r['n_points']})", f"{r['fingers']}f {friction}",
+                      r["strategy"], r["phase"], f"{r['restarts']}{' grasps' if r.get('unit') else ''}",
+                      fmt(r["compile_s"], ".2f"), fmt(r["first_call_s"], ".2f"), f"{r['run_s']:.3f}",
+                      f"{per:.3g}", f"{1 / per:.4g}", f"{r['peak_rss_mib']:.0f}",
+                      fmt(r["mean_final_q"], ".4g"), fmt(r.get("ref_peak_mib"), ".1f"),
+                      *ref_cells(r, per)])
+    markdown(["workload", "object (N)", "model", "strategy", "phase", "restarts", "compile s",
+              "first-call s", "run s", "s/restart", "restarts/s", "peak RSS MiB", "mean final Q",
+              "ref peak MiB", "ref s/restart (restarts)", "ratio ref/jaxgrasp", "agreement"], cells)
     print("\nratio = reference s/restart / jaxgrasp s/restart of the row's phase (the references "
           "implement Algorithm 2 and the quality only); peak RSS: the worker process's high-water "
           "(getrusage) before its references ran; ref peak: tracemalloc over the first reference "
@@ -353,23 +361,21 @@ def print_tables(rows, scaling):
         return
     print("\nScaling (W3): frictionless, 7 fingers, strategy best; seconds per restart after "
           "compilation (median of the repeats); growth relative to the smallest N\n")
-    print("| object | N | restarts | compile s | s/restart | Alg.1 s/restart | Alg.2 s/restart "
-          "| N / N0 | time / time0 | exponent vs previous | peak RSS MiB | Alg.2 iterations "
-          "| ref Alg.2 s/restart (restarts) | ratio (Alg.2) | agreement |")
-    print("|" + "---|" * 15)
-    n0, t0, prev = scaling[0]["n_points"], scaling[0]["s_per_restart"], None
+    cells, first, prev = [], scaling[0], None
     for s in scaling:
-        slope = (math.log(s["s_per_restart"] / prev[1]) / math.log(s["n_points"] / prev[0])
-                 if prev else None)
-        ref = s.get("ref_s_per_restart")
-        print(f"| {s['object']} | {s['n_points']} | {s['restarts']} | {s['compile_s']:.2f} "
-              f"| {s['s_per_restart']:.4g} | {s['alg1_s_per_restart']:.3g} "
-              f"| {s['alg2_s_per_restart']:.3g} | {s['n_points'] / n0:.3g} "
-              f"| {s['s_per_restart'] / t0:.3g} | {fmt(slope, '.2f')} | {s['peak_rss_mib']:.0f} "
-              f"| {s['mean_alg2_iterations']:.1f} | {fmt(ref, '.3g')} ({s.get('ref_restarts', 0)}) "
-              f"| {fmt(ref / s['alg2_s_per_restart'] if ref else None, '.3g')} "
-              f"| {s.get('agreement', '-')} |")
-        prev = (s["n_points"], s["s_per_restart"])
+        per = s["s_per_restart"]
+        slope = math.log(per / prev["s_per_restart"]) / math.log(s["n_points"] / prev["n_points"]) \
+            if prev else None
+        cells.append([s["object"], s["n_points"], s["restarts"], f"{s['compile_s']:.2f}", f"{per:.4g}",
+                      f"{s['alg1_s_per_restart']:.3g}", f"{s['alg2_s_per_restart']:.3g}",
+                      f"{s['n_points'] / first['n_points']:.3g}", f"{per / first['s_per_restart']:.3g}",
+                      fmt(slope, ".2f"), f"{s['peak_rss_mib']:.0f}", f"{s['mean_alg2_iterations']:.1f}",
+                      *ref_cells(s, s["alg2_s_per_restart"])])
+        prev = s
+    markdown(["object", "N", "restarts", "compile s", "s/restart", "Alg.1 s/restart",
+              "Alg.2 s/restart", "N / N0", "time / time0", "exponent vs previous", "peak RSS MiB",
+              "Alg.2 iterations", "ref Alg.2 s/restart (restarts)", "ratio (Alg.2)", "agreement"],
+             cells)
 
 
 def worker(args):
@@ -385,16 +391,16 @@ def main():
     parser.add_argument("--only", default=",".join(WORKLOADS), help="e.g. W1,W4")
     parser.add_argument("--repeats", type=int, default=None,
                         help="timed calls after the first (default 3, --quick 1)")
-    parser.add_argument("--ref-budget", type=float, default=60.0,
-                        help="seconds for each reference (0: no references)")
+    parser.add_argument("--ref-budget", type=float, default=None,
+                        help="seconds for each reference (default 60, --quick 3; 0: none)")
     parser.add_argument("--w2-restarts", type=int, default=100)
     parser.add_argument("--w2-repeats", type=int, default=1, help="timed W2 runs (they are slow)")
     parser.add_argument("--json", default=None, help="also write the rows here")
     parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--worker-out", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.quick and args.ref_budget == parser.get_default("ref_budget"):
-        args.ref_budget = 3.0
+    if args.ref_budget is None:
+        args.ref_budget = 3.0 if args.quick else 60.0
     if args.repeats is None:
         args.repeats = 1 if args.quick else 3
     if args.worker:
@@ -411,7 +417,7 @@ def main():
             path = tmp.name
         try:
             done = subprocess.run([sys.executable, os.path.abspath(__file__), *sys.argv[1:],
-                                   "--worker", name, "--worker-out", path])
+                                   "--worker", name, "--worker-out", path], check=False)
             if done.returncode != 0:
                 failed.append(name)
                 continue
