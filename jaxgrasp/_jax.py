@@ -38,6 +38,11 @@ def enable_persistent_cache(path=None):
     return path
 
 
+def bucket(n):
+    """The next power of two >= n: batches of similar size share one compiled kernel."""
+    return 1 << max(0, int(np.ceil(np.log2(max(n, 1)))))
+
+
 def x64(fn):
     """Runs fn with jax_enable_x64 on."""
 

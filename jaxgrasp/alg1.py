@@ -212,7 +212,7 @@ def _cone_search(table, normal_wrenches, key, size, mode, max_iter):
             c1, c2 = in_s, ~in_s
         else:
             normals, u = facets
-            padded = jnp.asarray(np.resize(normals, (_bucket(len(normals)), 6)))
+            padded = jnp.asarray(np.resize(normals, (_jax.bucket(len(normals)), 6)))
             if u is None:
                 out = _jax.run(_classify_cone, table_j, padded, jnp.asarray(base))
             else:
@@ -323,7 +323,3 @@ def _check_count(value, name, minimum=1):
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise InputError(f"{name} must be an integer >= {minimum}, got {value!r}")
     return int(value)
-
-
-def _bucket(n):
-    return 1 << max(0, int(np.ceil(np.log2(max(n, 1)))))

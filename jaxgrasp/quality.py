@@ -144,7 +144,7 @@ def grasp_qualities(obj, model, grasps, table=None):
         flat = jnp.asarray(table[:, 0, :])
         for start in range(0, len(live), chunk):
             rows = live[start:start + chunk]
-            padded = np.zeros((_bucket(len(rows)), 7), np.int64)
+            padded = np.zeros((_jax.bucket(len(rows)), 7), np.int64)
             padded[:len(rows)] = grasps[rows]
             padded[len(rows):] = np.arange(7)  # any valid grasp; its result is dropped
             q = _jax.run(_simplex_quality_batch, flat, jnp.asarray(padded))
@@ -153,8 +153,3 @@ def grasp_qualities(obj, model, grasps, table=None):
         for r in live:
             out[r] = largest_ball(table[grasps[r]].reshape(-1, 6))
     return out
-
-
-def _bucket(n):
-    """The next power of two >= n: batches of similar size share one compiled kernel."""
-    return 1 << max(0, int(np.ceil(np.log2(max(n, 1)))))

@@ -21,7 +21,6 @@ import re
 import tempfile
 import time
 
-import numpy as np
 
 from jaxgrasp.contact import ContactModel
 from jaxgrasp.errors import InputError
