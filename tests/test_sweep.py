@@ -1,12 +1,10 @@
 """Sweeps: the table, resuming after SIGKILL, the Dask executor, the TOML file, bad input."""
 
-import os
 import signal
 import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 
 pq = pytest.importorskip("pyarrow.parquet")
