@@ -86,29 +86,22 @@ def map_chunks(kernel, rows):
     over chunks and cut to R, as NumPy arrays.
     """
     rows = np.asarray(rows)
-    count = len(rows)
-    starts = range(0, count, CHUNK)
 
     def one(start):
-        with jax.enable_x64(True):  # the flag is per thread
-            part = rows[start:start + CHUNK]
-            padded = np.concatenate([part, np.repeat(part[:1], CHUNK - len(part), axis=0)])
-            active = np.arange(CHUNK) < len(part)
-            out = kernel(jax.numpy.asarray(padded), jax.numpy.asarray(active))
-            return jax.tree_util.tree_map(lambda x: np.asarray(x)[:len(part)], out)
+        part = rows[start:start + CHUNK]
+        padded = np.concatenate([part, np.repeat(part[:1], CHUNK - len(part), axis=0)])
+        active = np.arange(CHUNK) < len(part)
+        out = kernel(jax.numpy.asarray(padded), jax.numpy.asarray(active))
+        return jax.tree_util.tree_map(lambda x: np.asarray(x)[:len(part)], out)
 
-    parts = [one(starts[0])]  # compiles, once, before any thread could race to compile too
-    if WORKERS > 1 and len(starts) > 2:
-        with concurrent.futures.ThreadPoolExecutor(WORKERS) as pool:
-            parts += list(pool.map(one, starts[1:]))
-    else:
-        parts += [one(s) for s in starts[1:]]
+    parts = thread_map(one, range(0, len(rows), CHUNK))
     return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *parts)
 
 
 def thread_map(fn, items):
-    """[fn(x) for x in items] on one thread per core, in order. For host loops (Qhull releases
-    the GIL for much of its work); the first item runs alone so that compilation happens once."""
+    """[fn(x) for x in items] on one thread per core, in order (JAX and, for much of its work,
+    Qhull release the GIL). The first item runs alone, so that it compiles once before any
+    thread could race to compile too; the x64 flag is per thread, so each enables it."""
     items = list(items)
     if not items:
         return []
@@ -124,3 +117,12 @@ def thread_map(fn, items):
     else:
         out += [one(x) for x in items[1:]]
     return out
+
+
+def check_count(value, name, minimum=1):
+    """An integer >= minimum from the user, or an InputError."""
+    from jaxgrasp.errors import InputError
+
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise InputError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)

@@ -282,8 +282,8 @@ def find_fc_grasps(obj, model: ContactModel, restarts=64, seed=0, mode="any", ma
     Returns:
       FCResult.
     """
-    restarts = _check_count(restarts, "restarts")
-    max_iter = _check_count(max_iter, "max_iter", minimum=0)
+    restarts = _jax.check_count(restarts, "restarts")
+    max_iter = _jax.check_count(max_iter, "max_iter", minimum=0)
     if mode not in ("any", "all"):
         raise InputError(f"mode must be 'any' or 'all', got {mode!r}")
     n = model.fingers
@@ -318,8 +318,3 @@ def _nothing(restarts, n, n_points):
                     [np.zeros(0, np.int64) for _ in range(restarts)], np.zeros(restarts, np.int64),
                     np.array([STATUS_NAMES[NO_FC_POSSIBLE]] * restarts))
 
-
-def _check_count(value, name, minimum=1):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise InputError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)

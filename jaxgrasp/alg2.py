@@ -151,8 +151,7 @@ def optimize(obj, model: ContactModel, grasps, strategy="best", max_iter=200) ->
     """
     if strategy not in STRATEGIES:
         raise InputError(f"strategy must be 'best' or 'first', got {strategy!r}")
-    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
-        raise InputError(f"max_iter must be an integer >= 0, got {max_iter!r}")
+    max_iter = _jax.check_count(max_iter, "max_iter", minimum=0)
     g = check_grasps(obj, model, grasps, allow_missing=True).reshape(-1, model.fingers)
     table = object_wrenches(obj, model)
     live = np.flatnonzero(g[:, 0] >= 0)

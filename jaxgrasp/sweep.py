@@ -22,6 +22,7 @@ import tempfile
 import time
 
 
+from jaxgrasp import _jax
 from jaxgrasp.contact import ContactModel
 from jaxgrasp.errors import InputError
 
@@ -95,8 +96,7 @@ def grid(objects, models, strategies, seeds, restarts):
     for s in strategies:
         if s not in ("best", "first"):
             raise InputError(f"strategy must be best or first, got {s!r}")
-    if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 1:
-        raise InputError(f"restarts must be an integer >= 1, got {restarts!r}")
+    restarts = _jax.check_count(restarts, "restarts")
     return [Cell(str(o), m.fingers, m.mu, m.cone_edges, s, seed, restarts)
             for o, m, s, seed in itertools.product(objects, models, strategies, parse_seeds(seeds))]
 
