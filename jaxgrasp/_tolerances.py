@@ -19,5 +19,9 @@ ORIGIN_FACET_TOL = 1e-10
 # rounding can never make it cycle between equal grasps.
 IMPROVE_RTOL = 1e-12
 
+# Algorithm 2's "best" treats swaps within this relative amount of the best one as tied, and
+# takes the lowest point index among them. Below IMPROVE_RTOL, so a tied swap still improves.
+TIE_RTOL = 1e-13
+
 # Singular values below this (relative to the largest) mean a wrench set does not span R^6.
 RANK_RTOL = 1e-10

@@ -72,7 +72,18 @@ def _split(key):
 
 
 def _initial_set(key, n_points, size):
-    return jax.random.choice(_split(key)[0], n_points, (size,), replace=False)
+    """size distinct indices, uniform over all ordered choices.
+
+    Draw i is uniform over the n_points - i unused indices: a uniform r in [0, n_points - i)
+    steps past each earlier pick at or below it, in increasing order. jax.random.choice without
+    replacement shuffles all n_points instead (1.7 ms at 4750 points, more than a restart)."""
+    picks = jnp.zeros((0,), jnp.int64)
+    for i, k in enumerate(jax.random.split(_split(key)[0], size)):
+        r = jax.random.randint(k, (), 0, n_points - i, dtype=jnp.int64)
+        for p in range(i):
+            r = r + (r >= jnp.sort(picks)[p])
+        picks = jnp.append(picks, r)
+    return picks
 
 
 def _random_member(key, mask):
@@ -128,7 +139,7 @@ def _simplex_search(wrenches, key, max_iter):
     init = _SimplexState(_initial_set(key, n_points, 6), jnp.zeros(n_points, bool),
                          jnp.zeros(n_points, bool), jnp.zeros((), jnp.int64), jnp.full((), _RUNNING, jnp.int64))
     final = jax.lax.while_loop(lambda s: s.status == _RUNNING, body, init)
-    return final.base, final.c2, final.iteration, final.status
+    return final.base, final.iteration, final.status, final.c2
 
 
 @functools.partial(jax.jit, static_argnums=(0,))
@@ -187,11 +198,47 @@ _replace_jit = jax.jit(_replace_nearest)
 
 
 @jax.jit
-def _pick_completions(keys, c2):
-    """(R,) a seeded uniform choice among each restart's completions c2 (R, N)."""
-    return jax.vmap(lambda k, mask: _random_member(_split(k)[2], mask))(keys, c2)
+def _pick_positions(keys, counts):
+    """(R,) a seeded uniform position in [0, counts) for each restart's list of completions."""
+    return jax.vmap(lambda k, n: jax.random.randint(_split(k)[2], (), 0, jnp.maximum(n, 1)))(
+        keys, counts)
+
+
 _initial_jit = jax.jit(lambda n_points, size, key: _initial_set(key, n_points, size),
                        static_argnums=(0, 1))
+
+
+def classify_against_cone(table, base, mode, table_j=None):
+    """Algorithm 1's classification of every point against cone(S), S = the base's wrenches.
+
+    Args:
+      table: (N, m, 6) wrenches; base: (k,) contacts of S; mode: "any" or "all".
+      table_j: the same table as a JAX array, when the caller holds one.
+    Returns:
+      (c1, c2), (N,) bool: contacts wholly in cone(S) (S itself included), and the contacts
+      that complete S to an FC grasp.
+    """
+    n_points = table.shape[0]
+    table_j = jnp.asarray(table) if table_j is None else table_j
+    facets = cone_facets(table[base].reshape(-1, 6))
+    in_s = np.zeros(n_points, bool)
+    in_s[base] = True
+    if facets is None:                          # S spans too little: C1 and C2 are empty
+        return in_s, np.zeros(n_points, bool)
+    normals, u = facets
+    if len(normals) == 0 and u is None:         # S alone is FC: every point completes it
+        return in_s, ~in_s
+    if len(normals) == 0:                       # cone(S) is all of H0: a contact completes S
+        side = table @ u                        # when it has wrenches strictly on both sides
+        both = np.any(side > CLASSIFY_TOL, axis=1) & np.any(side < -CLASSIFY_TOL, axis=1)
+        return in_s, both & ~in_s
+    padded = jnp.asarray(np.resize(normals, (_jax.bucket(len(normals)), 6)))
+    if u is None:
+        out = _jax.run(_classify_cone, table_j, padded, jnp.asarray(base))
+    else:
+        out = _jax.run(_classify_flat_cone, table_j, padded, jnp.asarray(u), jnp.asarray(base))
+    c1, c2_any, c2_all = (np.asarray(x) for x in out)
+    return c1, c2_any if mode == "any" else c2_all
 
 
 def _cone_search(table, normal_wrenches, key, size, mode, max_iter):
@@ -203,22 +250,7 @@ def _cone_search(table, normal_wrenches, key, size, mode, max_iter):
     explored = np.zeros(n_points, bool)
     iteration = 0
     while True:
-        facets = cone_facets(table[base].reshape(-1, 6))
-        in_s = np.zeros(n_points, bool)
-        in_s[base] = True
-        if facets is None:                        # S spans too little: C1 and C2 are empty
-            c1, c2 = in_s, np.zeros(n_points, bool)
-        elif len(facets[0]) == 0:                 # S alone is FC: every point completes it
-            c1, c2 = in_s, ~in_s
-        else:
-            normals, u = facets
-            padded = jnp.asarray(np.resize(normals, (_jax.bucket(len(normals)), 6)))
-            if u is None:
-                out = _jax.run(_classify_cone, table_j, padded, jnp.asarray(base))
-            else:
-                out = _jax.run(_classify_flat_cone, table_j, padded, jnp.asarray(u), jnp.asarray(base))
-            c1, c2_any, c2_all = (np.asarray(x) for x in out)
-            c2 = c2_any if mode == "any" else c2_all
+        c1, c2 = classify_against_cone(table, base, mode, table_j)
         explored |= c1
         if c2.any():
             return base, c2, iteration, FOUND
@@ -254,6 +286,8 @@ def fc_possible(table) -> bool:
                   method="highs")
     return bool(res.status == 0 and -res.fun > CLASSIFY_TOL / k)
 
+
+_MASK_BUDGET = 1 << 26  # restarts x points of completion masks held at once (64 MB of bools)
 
 # One LP per object and model, not per call: at 250k points it takes longer than a restart.
 _FC_POSSIBLE = weakref.WeakKeyDictionary()
@@ -295,19 +329,29 @@ def find_fc_grasps(obj, model: ContactModel, restarts=64, seed=0, mode="any", ma
         return _nothing(restarts, n, obj.n_points)
     if model.simplex:
         wrenches = jnp.asarray(table[:, 0, :])
-        base, c2, iterations, status = _jax.map_chunks(
-            lambda k, on: _jax.run(_simplex_chunk, wrenches, k, on, static=(max_iter,)),
-            np.asarray(keys))
+        # Each restart returns an (N,) mask of completions: blocks of restarts keep the masks
+        # held at once under _MASK_BUDGET entries, whatever R and N.
+        block = max(_jax.CHUNK * _jax.WORKERS, _MASK_BUDGET // obj.n_points)
+        parts, completions = [], []
+        for start in range(0, restarts, block):
+            *part, c2 = _jax.map_chunks(
+                lambda k, on: _jax.run(_simplex_chunk, wrenches, k, on, static=(max_iter,)),
+                np.asarray(keys[start:start + block]))
+            parts.append(part)
+            completions += [np.flatnonzero(row) for row in c2]
+        base, iterations, status = (np.concatenate(x) for x in zip(*parts))
     else:
         normal_wrenches = jnp.asarray(table.mean(axis=1))
         runs = _jax.thread_map(
             lambda key: _cone_search(table, normal_wrenches, key, n - 1, mode, max_iter), keys)
         base, c2, iterations, status = (np.array(x) for x in zip(*runs))
-    completions = [np.flatnonzero(row) for row in c2]
-    choice = np.asarray(_jax.run(_pick_completions, keys, jnp.asarray(c2)))
+        completions = [np.flatnonzero(row) for row in c2]
+    counts = np.array([len(c) for c in completions], np.int64)
+    position = np.asarray(_jax.run(_pick_positions, keys, jnp.asarray(counts)))
     found = status == FOUND
     grasps = np.full((restarts, n), -1, np.int64)
-    grasps[found] = np.column_stack([base[found], choice[found]])
+    for r in np.flatnonzero(found):
+        grasps[r] = np.append(base[r], completions[r][position[r]])
     return FCResult(status == FOUND, grasps, base.astype(np.int64), completions,
                     iterations.astype(np.int64), np.array([STATUS_NAMES[int(s)] for s in status]))
 

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxgrasp import _jax
-from jaxgrasp._tolerances import CLASSIFY_TOL, FC_TOL, IMPROVE_RTOL
+from jaxgrasp._tolerances import CLASSIFY_TOL, FC_TOL, IMPROVE_RTOL, TIE_RTOL
 from jaxgrasp.contact import ContactModel, object_wrenches
 from jaxgrasp.errors import InputError
 from jaxgrasp.quality import check_grasps, grasp_qualities, simplex_facets
@@ -46,35 +46,48 @@ class OptResult(typing.NamedTuple):
     history: np.ndarray
 
 
-def candidate_qualities(b, beta, gram, vertices):
-    """Quality of every grasp that swaps one simplex vertex for a new wrench (rank-one update).
+def swap_qualities(a, b, columns):
+    """Squared quality of every grasp that swaps a vertex v_j (j < 6) for a new wrench w.
 
-    Replacing v_j by w changes column j of M; with β = β(w), Sherman–Morrison gives the new rows
-    row'_j = row_j / β_j and row'_k = row_k - (β_k / β_j) row_j, hence the new origin coordinates
-    b' and squared norms |a'|^2 from b, the Gram matrix of the a_k, and β alone.
+    Replacing v_j by w changes column j of M; with β(w) = A w + b, Sherman–Morrison gives the
+    new rows row'_j = row_j / β_j and row'_k = row_k - (β_k / β_j) row_j, hence the new origin
+    coordinates b' and squared norms |a'|^2 from b, the Gram matrix of the a_k, and β alone: no
+    hull and no inverse per candidate. The facet opposite w is the old facet opposite v_j, so
+    its distance d_j is the same for every w and computed once: swaps bound by it tie exactly,
+    bit for bit, and the tie rule decides.
+
+    Candidates run along the minor axis and all (j, k) pairs are unrolled, so that the whole
+    computation is one fused loop over the points (3x faster than (N, 6, 7) arrays on a CPU).
+    The minimum over k compares fractions by cross-multiplying: one division per swap.
 
     Args:
-      b: (7,) origin coordinates of the current simplex; gram: (7, 7) a a^T of its rows a_k.
-      beta: (P, 7) β_k(w) of P candidate wrenches.
-      vertices: (J,) int, the vertices j that may be replaced.
+      a: (7, 6), b: (7,) the rows β_k(x) = a_k·x + b_k of the current simplex, ordered so that
+        row 6 is F_Q (the vertex that stays).
+      columns: (6, P) candidate wrenches.
     Returns:
-      (P, J) quality of the grasp with vertex vertices[c] replaced by candidate p; 0 when not FC.
+      list of 6 (P,) arrays: the squared quality with v_j replaced by candidate p, 0 if not FC.
     """
-    bj = beta[:, vertices]                                         # (P, J) β_j(w)
-    usable = jnp.abs(bj) > CLASSIFY_TOL                            # else the new M is singular
-    inv = 1.0 / jnp.where(usable, bj, 1.0)
-    r = beta[:, None, :] * inv[:, :, None]                         # (P, J, 7) β_k / β_j
-    own = jnp.arange(7)[None, :] == vertices[:, None]              # (J, 7): k == j
-    b_new = jnp.where(own, (b[vertices][None, :] * inv)[:, :, None],
-                      b[None, None, :] - r * b[vertices][None, :, None])
-    gjj = jnp.diag(gram)
-    gj = gram[vertices]                                            # (J, 7) G_jk
-    norm2 = jnp.where(own, (gjj[vertices][None, :] * inv ** 2)[:, :, None],
-                      gjj[None, None, :] - 2 * r * gj[None] + r ** 2 * gjj[vertices][None, :, None])
-    fc = jnp.all(b_new > 0, axis=-1) & usable
-    q2 = jnp.min(b_new ** 2 / jnp.maximum(norm2, 1e-300), axis=-1)  # squared: one sqrt per swap
-    q = jnp.sqrt(q2)
-    return jnp.where(fc & (q > FC_TOL), q, 0.0)
+    g = jnp.sum(a * a, axis=1)
+    gram = a @ a.T
+    beta = [sum(a[k, i] * columns[i] for i in range(6)) + b[k] for k in range(7)]
+    rows = []
+    for j in range(6):
+        usable = jnp.abs(beta[j]) > CLASSIFY_TOL                 # else the new M is singular
+        inv = 1.0 / jnp.where(usable, beta[j], 1.0)
+        fc = usable & (inv > 0)                                  # b'_j = b_j / β_j, b_j > 0
+        num, den = b[j] ** 2, g[j]                                # the facet opposite w: d_j^2
+        for k in range(7):
+            if k != j:
+                r = beta[k] * inv
+                bk = b[k] - r * b[j]
+                fc &= bk > 0
+                n2 = bk * bk
+                d2 = jnp.maximum(g[k] - 2 * r * gram[j, k] + r * r * g[j], 1e-300)
+                smaller = n2 * den < num * d2
+                num, den = jnp.where(smaller, n2, num), jnp.where(smaller, d2, den)
+        q2 = num / den
+        rows.append(jnp.where(fc & (q2 > FC_TOL ** 2), q2, 0.0))
+    return rows
 
 
 class _State(typing.NamedTuple):
@@ -85,32 +98,35 @@ class _State(typing.NamedTuple):
     history: jax.Array    # (max_iter + 1,)
 
 
-def _simplex_optimize(wrenches, grasp, active, first, max_iter):
-    """One restart: wrenches (N, 6), grasp (7,) FC. Returns the final _State."""
-    n_points = wrenches.shape[0]
+def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
+    """One restart: wrenches_t (6, N), grasp (7,) FC. Returns the final _State."""
 
     def current(g):
-        a, b, ok = simplex_facets(wrenches[g])
+        a, b, ok = simplex_facets(wrenches_t[:, g].T)
         dist = b / jnp.linalg.norm(a, axis=1)
         return a, b, dist, ok & jnp.all(b > 0)
 
     def body(state):
         a, b, dist, _ = current(state.grasp)
         q_idx = jnp.argmin(dist)
-        beta = wrenches @ a.T + b                                  # (N, 7): all points at once
-        in_grasp = jnp.zeros(n_points, bool).at[state.grasp].set(True)
-        beyond = (beta[:, q_idx] < -CLASSIFY_TOL) & ~in_grasp     # Ω_C
-        vertices = jnp.delete(jnp.arange(7), q_idx, assume_unique_indices=True)  # F_Q's six
-        scores = candidate_qualities(b, beta, a @ a.T, vertices)   # (N, 6)
-        scores = jnp.where(beyond[:, None], scores, 0.0)
-        better = scores > state.quality * (1 + IMPROVE_RTOL)
-        # Row first, then column: XLA's argmax over all N*6 scores at once is several times
-        # slower than these two short ones.
-        point = jnp.where(first, jnp.argmax(jnp.any(better, axis=1)),
-                          jnp.argmax(jnp.max(scores, axis=1)))
-        column = jnp.where(first, jnp.argmax(better[point]), jnp.argmax(scores[point]))
-        improved = better[point, column]
-        grasp = jnp.where(improved, state.grasp.at[vertices[column]].set(point), state.grasp)
+        # F_Q's six vertices first, then q: the loops over replaceable vertices are static.
+        order = jnp.append(jnp.arange(6) + (jnp.arange(6) >= q_idx), q_idx)
+        a, b = a[order], b[order]
+        # Ω_C: beyond F_Q. The grasp's own vertices have β_q = 0 or 1 and are never in it.
+        beyond = a[6] @ wrenches_t + b[6] < -CLASSIFY_TOL
+        best = jnp.where(beyond, functools.reduce(jnp.maximum, swap_qualities(a, b, wrenches_t)), 0.0)
+        # The tie rule, for both strategies: the lowest point index, then the lowest vertex.
+        # "first" takes the first improving swap, "best" the first within TIE_RTOL of the best
+        # (squared qualities here), so that rounding differences between builds rarely matter.
+        floor = (state.quality * (1 + IMPROVE_RTOL)) ** 2
+        band = jnp.where(first, 0.0, jnp.max(best) * (1 - 2 * TIE_RTOL))
+        tied = (best > floor) & (best >= band)
+        point = jnp.argmax(tied)
+        improved = tied[point]
+        own = jnp.stack(swap_qualities(a, b, jax.lax.dynamic_slice_in_dim(wrenches_t, point, 1, 1)))[:, 0]
+        ok = (own > floor) & (own >= band)
+        column = order[jnp.where(jnp.any(ok), jnp.argmax(ok), jnp.argmax(own))]
+        grasp = jnp.where(improved, state.grasp.at[column].set(point), state.grasp)
         # The accepted grasp's quality is recomputed from its own inverse, not the update.
         _, _, new_dist, _ = current(grasp)
         quality = jnp.where(improved, jnp.min(new_dist), state.quality)
@@ -127,10 +143,10 @@ def _simplex_optimize(wrenches, grasp, active, first, max_iter):
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
-def _simplex_chunk(first, max_iter, wrenches, grasps, active):
+def _simplex_chunk(first, max_iter, wrenches_t, grasps, active):
     """A chunk of restarts one after another (lax.map), not vmapped: each stops at its own
     optimum instead of iterating until the slowest of the batch is done."""
-    return jax.lax.map(lambda x: _simplex_optimize(wrenches, x[0], x[1], first, max_iter),
+    return jax.lax.map(lambda x: _simplex_optimize(wrenches_t, x[0], x[1], first, max_iter),
                        (grasps, active))
 
 
@@ -160,18 +176,20 @@ def optimize(obj, model: ContactModel, grasps, strategy="best", max_iter=200) ->
     iterations = np.zeros(len(g), np.int64)
     histories = [np.zeros(1) for _ in range(len(g))]
     if len(live) and model.simplex:
-        wrenches = jnp.asarray(table[:, 0, :])
+        wrenches_t = jnp.asarray(np.ascontiguousarray(table[:, 0, :].T))
         static = (strategy == "first", int(max_iter))
         finals = _jax.map_chunks(lambda rows, active: _jax.run(
-            _simplex_chunk, wrenches, rows, active, static=static), g[live])
+            _simplex_chunk, wrenches_t, rows, active, static=static), g[live])
         out[live] = finals.grasp
         iterations[live] = finals.iteration
         for i, r in enumerate(live):
             histories[r] = finals.history[i, :iterations[r] + 1]
     elif len(live):
         from jaxgrasp.alg2_hull import hull_optimize
+        table_j = jnp.asarray(table)
         runs = _jax.thread_map(
-            lambda grasp: hull_optimize(table, grasp, strategy == "first", int(max_iter)), g[live])
+            lambda grasp: hull_optimize(table, grasp, strategy == "first", int(max_iter), table_j),
+            g[live])
         for r, (grasp, history) in zip(live, runs):
             out[r], histories[r] = grasp, history
             iterations[r] = len(history) - 1

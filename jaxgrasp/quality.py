@@ -3,11 +3,13 @@
 Seven frictionless contacts make a 6-simplex, whose facets come from one 7x7 inverse: the rows
 (a_k, b_k) of M^-1, M = [[v_1 .. v_7], [1 .. 1]], are barycentric coordinate functions, the
 origin is inside when every b_k > 0, and the facet opposite v_k is b_k / |a_k| away. That kernel
-runs in JAX over any batch of grasps. Every other model takes a Qhull hull per grasp.
+runs in JAX over any batch of grasps. Every other model takes a Qhull hull per grasp, except the
+grasps that a cheap separating direction proves not force closure.
 """
 
 from __future__ import annotations
 
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -38,24 +40,84 @@ def simplex_facets(vertices):
     return inv[:, :6], inv[:, 6], ok
 
 
-def simplex_quality(vertices):
-    """Largest-ball radius of a 6-simplex about the origin, 0 when the origin is not inside.
+def _simplex_qualities(columns):
+    """Largest-ball radii of B 6-simplices at once, 0 when the origin is not strictly inside.
+
+    The same quantity as simplex_facets, for many grasps: the batch runs along the minor axis
+    and the 7x7 Gauss-Jordan elimination (partial pivoting) is unrolled into scalar operations
+    on (B,) vectors, so XLA makes it one vectorised loop; a batched jnp.linalg.inv of 7x7
+    matrices is about 4x slower on a CPU.
 
     Args:
-      vertices: (7, 6) wrenches.
+      columns: (6, 7, B) the seven wrenches v_k of each simplex.
     Returns:
-      () float.
+      (B,) float.
     """
-    a, b, ok = simplex_facets(vertices)
-    distance = jnp.min(b / jnp.linalg.norm(a, axis=1))
-    inside = ok & jnp.all(b > 0) & (distance > FC_TOL)
+    n, batch = 7, columns.shape[-1]
+    one, zero = jnp.ones(batch, columns.dtype), jnp.zeros(batch, columns.dtype)
+    m = [[columns[i, k] for k in range(n)] for i in range(6)] + [[one] * n]
+    rows = [m[r] + [one if c == r else zero for c in range(n)] for r in range(n)]  # [M | I]
+    for k in range(n):
+        pivot, size = rows[k], jnp.abs(rows[k][k])
+        for i in range(k + 1, n):  # bring the largest |entry| of column k to row k
+            candidate = jnp.abs(rows[i][k])
+            larger = candidate > size
+            rows[i], pivot = ([jnp.where(larger, p, x) for p, x in zip(pivot, rows[i])],
+                              [jnp.where(larger, x, p) for p, x in zip(pivot, rows[i])])
+            size = jnp.maximum(size, candidate)
+        scale = 1.0 / pivot[k]
+        rows[k] = [x * scale for x in pivot]
+        for i in range(n):
+            if i != k:
+                rows[i] = [x - rows[i][k] * y for x, y in zip(rows[i], rows[k])]
+    inv = [row[n:] for row in rows]               # row k: (a_k, b_k) of β_k(x) = a_k·x + b_k
+    residual = zero
+    for r in range(n):
+        for c in range(n):
+            entry = sum(m[r][j] * inv[j][c] for j in range(n)) - (1.0 if r == c else 0.0)
+            residual = jnp.maximum(residual, jnp.abs(entry))
+    b = [inv[k][6] for k in range(n)]
+    distance = functools.reduce(jnp.minimum, [
+        b[k] / jnp.sqrt(sum(inv[k][c] ** 2 for c in range(6))) for k in range(n)])
+    inside = ((residual < _SINGULAR_RESIDUAL) & functools.reduce(jnp.logical_and, [x > 0 for x in b])
+              & (distance > FC_TOL))
     return jnp.where(inside, distance, 0.0)
 
 
+_BLOCK = 256  # simplices per vectorised block: a block's [M | I] stays in the L1/L2 cache
+
+
 @jax.jit
-def _simplex_quality_batch(table, grasps):
-    """table (N, 6) wrenches, grasps (B, 7) int -> (B,) qualities."""
-    return jax.vmap(lambda g: simplex_quality(table[g]))(grasps)
+def _simplex_quality_batch(table_t, grasps):
+    """table_t (6, N) wrenches, grasps (B, 7) int, B a multiple of _BLOCK -> (B,) qualities."""
+    blocks = grasps.reshape(-1, _BLOCK, 7)
+    return jax.lax.map(lambda g: _simplex_qualities(table_t[:, g.T]), blocks).reshape(-1)
+
+
+_SEPARATION_STEPS = 128
+
+
+@jax.jit
+def _separated(wrenches):
+    """(B,) True where the origin is certainly outside the hull of each (B, K, 6) wrench set.
+
+    Gilbert's algorithm walks toward the point p of the hull nearest the origin; a p with
+    p·w > 0 for every w is a strict separating direction, checked here in float64. A grasp it
+    certifies is not force closure; an uncertified one still gets its exact Qhull hull. Random
+    frictional grasps are mostly not FC: 128 steps certify 94% of random 4-finger knight grasps.
+    """
+    def one(w):
+        scale = jnp.max(jnp.abs(w))
+
+        def step(_, p):
+            support = w[jnp.argmin(w @ p)]
+            d = support - p
+            t = jnp.clip(-(p @ d) / jnp.maximum(d @ d, 1e-300), 0.0, 1.0)
+            return jnp.where(jnp.min(w @ p) > 0, p, p + t * d)
+
+        p = jax.lax.fori_loop(0, _SEPARATION_STEPS, step, w[jnp.argmin(jnp.sum(w * w, axis=1))])
+        return jnp.min(w @ p) > 1e-12 * jnp.linalg.norm(p) * scale
+    return jax.vmap(one)(wrenches)
 
 
 def check_grasps(obj, model: ContactModel, grasps, allow_missing=False):
@@ -140,16 +202,25 @@ def grasp_qualities(obj, model, grasps, table=None):
     if len(live) == 0:
         return out
     if model.simplex:
-        chunk = 1 << 16  # bounded memory for huge batches, few distinct shapes
-        flat = jnp.asarray(table[:, 0, :])
-        for start in range(0, len(live), chunk):
+        flat = jnp.asarray(np.ascontiguousarray(table[:, 0, :].T))
+        chunk = 1 << 13  # one compiled shape (about 5 ms a chunk), chunks spread over threads
+
+        def one(start):
             rows = live[start:start + chunk]
-            padded = np.zeros((_jax.bucket(len(rows)), 7), np.int64)
+            padded = np.zeros((chunk, 7), np.int64)
             padded[:len(rows)] = grasps[rows]
             padded[len(rows):] = np.arange(7)  # any valid grasp; its result is dropped
-            q = _jax.run(_simplex_quality_batch, flat, jnp.asarray(padded))
-            out[rows] = np.asarray(q)[:len(rows)]
-    else:
-        for r in live:
-            out[r] = largest_ball(table[grasps[r]].reshape(-1, 6))
+            return np.asarray(_jax.run(_simplex_quality_batch, flat, jnp.asarray(padded)))[:len(rows)]
+
+        out[live] = np.concatenate(_jax.thread_map(one, range(0, len(live), chunk)))
+        return out
+    chunk = 1 << 12
+    hard = []
+    for start in range(0, len(live), chunk):
+        rows = live[start:start + chunk]
+        padded = np.resize(grasps[rows], (_jax.bucket(len(rows)), grasps.shape[1]))
+        outside = np.asarray(_jax.run(_separated, jnp.asarray(table[padded].reshape(len(padded), -1, 6))))
+        hard.append(rows[~outside[:len(rows)]])
+    hard = np.concatenate(hard)
+    out[hard] = _jax.thread_map(lambda r: largest_ball(table[grasps[r]].reshape(-1, 6)), hard)
     return out

@@ -13,7 +13,8 @@ that everything runs: CI uses it and asserts nothing about time):
   W3  the original 62,500-face Staunton knight (not watertight: torques about the surface
       centroid), frictionless, 7 fingers, 200 restarts; and a scaling table of seconds per
       restart over N = 1.6k (box), 4.75k (knight), 16k (YCB cracker box), 62.5k (original
-      knight) and 250k points (the original knight subdivided once by trimesh).
+      knight) and 330k points (the original knight subdivided by trimesh: see subdivided_knight).
+      W3 also runs 1000 restarts once, for its peak memory.
   W4  jg.quality throughput: 100,000 random 7-finger frictionless grasps and 10,000 random
       4-finger frictional (mu 0.2, m 8) grasps on the knight, against a ConvexHull loop.
 
@@ -91,12 +92,12 @@ def short(source):
     return os.path.basename(source) if os.path.sep in source else source
 
 
-def subdivided_knight(times=1):
+def subdivided_knight():
+    """The original knight subdivided once (250,000 faces), then its first 26,667 faces once
+    more: 330,001 faces. The T-junctions this leaves do not matter to a cloud of centroids."""
     import trimesh
-    mesh = trimesh.load(ORIGINAL_KNIGHT, force="mesh")
-    for _ in range(times):
-        mesh = mesh.subdivide()
-    return mesh
+    mesh = trimesh.load(ORIGINAL_KNIGHT, force="mesh").subdivide()
+    return mesh.subdivide(face_index=np.arange(26_667))
 
 
 # ---------------------------------------------------------------------------- jaxgrasp side
@@ -246,7 +247,13 @@ def w3(args):
     import jaxgrasp as jg
     model = jg.ContactModel(7)
     obj = load(ORIGINAL_KNIGHT, 2000, args.quick)
-    return synth_rows("W3", obj, model, 16 if args.quick else 200, "best", args, args.ref_budget)
+    rows = synth_rows("W3", obj, model, 16 if args.quick else 200, "best", args, args.ref_budget)
+    restarts = 64 if args.quick else 1000  # for the memory high-water: restarts are chunked
+    res = synth(obj, model, restarts, "best", None, "W3 memory")
+    rows.append(dict(rows[0], phase="Alg.1+2 (memory)", restarts=restarts, run_s=res["timing"]["total_s"], calls_s=[],
+                     compile_s=None, first_call_s=None, peak_rss_mib=peak_rss_mib(),
+                     mean_final_q=float(res["quality"][res["found"]].mean())))
+    return rows
 
 
 def w3_scaling(args):
@@ -263,7 +270,8 @@ def w3_scaling(args):
         row = dict(object=label, n_points=obj.n_points, restarts=restarts, compile_s=t["compile_s"],
                    s_per_restart=t["run_s"] / restarts, alg1_s_per_restart=t["alg1_s"] / restarts,
                    alg2_s_per_restart=t["alg2_s"] / restarts, peak_rss_mib=peak_rss_mib(),
-                   mean_alg2_iterations=float(res["iterations"][res["found"]].mean()))
+                   mean_alg2_iterations=float(res["iterations"][res["found"]].mean()),
+                   alg2_us_per_iteration=1e6 * t["alg2_s"] / max(1, int(res["iterations"].sum())))
         row.update(reference_alg2(obj, model, res, "best", args.ref_budget / len(sizes), label))
         scaling.append(row)
         log(f"  [W3 scaling] {label}: N={obj.n_points}, {1e3 * row['s_per_restart']:.1f} ms/restart")
@@ -370,11 +378,12 @@ def print_tables(rows, scaling):
                       f"{s['alg1_s_per_restart']:.3g}", f"{s['alg2_s_per_restart']:.3g}",
                       f"{s['n_points'] / first['n_points']:.3g}", f"{per / first['s_per_restart']:.3g}",
                       fmt(slope, ".2f"), f"{s['peak_rss_mib']:.0f}", f"{s['mean_alg2_iterations']:.1f}",
+                      f"{s['alg2_us_per_iteration']:.4g}",
                       *ref_cells(s, s["alg2_s_per_restart"])])
         prev = s
     markdown(["object", "N", "restarts", "compile s", "s/restart", "Alg.1 s/restart",
               "Alg.2 s/restart", "N / N0", "time / time0", "exponent vs previous", "peak RSS MiB",
-              "Alg.2 iterations", "ref Alg.2 s/restart (restarts)", "ratio (Alg.2)", "agreement"],
+              "Alg.2 iterations", "Alg.2 µs/iteration", "ref Alg.2 s/restart (restarts)", "ratio (Alg.2)", "agreement"],
              cells)
 
 

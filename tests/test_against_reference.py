@@ -139,6 +139,27 @@ def test_wrenches_quality_fc_on_random_grasps(knight, params):
         assert bool(fcg) == ref_force_closure_lp(W) == (qr > 0), f"grasp {g}"
 
 
+@pytest.mark.parametrize("source", ["box", "knight"])
+@pytest.mark.parametrize("params", [FRICTIONLESS, KNIGHT_FRICTION], ids=["frictionless", "mu0.2"])
+def test_batch_quality_on_fc_and_random_grasps(source, params):
+    """jg.quality's batched kernels (the unrolled 7x7 elimination; the separating-direction
+    shortcut) against one Qhull hull per grasp, on many FC grasps (Algorithm 1 bases with each
+    of their completions) and random ones; the box has exact zeros and coplanar contacts."""
+    obj, model = jg.load_object(source), jg.ContactModel(**params)
+    tab = table(obj, model)
+    rng = np.random.default_rng(5)
+    fc = jg.find_fc_grasps(obj, model, restarts=16 if model.simplex else 4, seed=0)
+    grasps = [np.append(fc.bases[r], c) for r in np.flatnonzero(fc.found)
+              for c in rng.choice(fc.completions[r], min(100, len(fc.completions[r])), replace=False)]
+    grasps += [rng.choice(obj.n_points, model.fingers, replace=False) for _ in range(150)]
+    grasps = np.array(grasps)
+    q = jg.quality(obj, model, grasps)
+    expected = np.array([ref_quality(tab[g].reshape(-1, 6)) for g in grasps])
+    callable_ = ~((expected > 0) & (expected < 1e-9))  # too close to the boundary to call
+    assert np.sum(expected > 0) >= 40
+    assert_quality_close(q[callable_], expected[callable_], f"{source}")
+
+
 # ------------------------------------------------------------ 1: every reported FC grasp is FC
 @pytest.mark.parametrize("which", ["frictionless", "frictional"])
 def test_reported_grasps_are_fc(request, knight, which):
@@ -195,9 +216,9 @@ def test_alg1_frictionless_completions(knight):
 def test_alg1_frictional_modes(knight):
     model = jg.ContactModel(**KNIGHT_FRICTION)
     tab = table(knight, model)
-    # seed 1: restarts 1 and 3 find an "all" completion in their first S, so both modes share S
-    fa = jg.find_fc_grasps(knight, model, restarts=4, seed=1, mode="any")
-    fl = jg.find_fc_grasps(knight, model, restarts=4, seed=1, mode="all")
+    # seed 0: restart 0 finds an "all" completion in its first S, so both modes share S
+    fa = jg.find_fc_grasps(knight, model, restarts=4, seed=0, mode="any")
+    fl = jg.find_fc_grasps(knight, model, restarts=4, seed=0, mode="all")
     rng = np.random.default_rng(3)
     compared = 0
     for r in range(4):

@@ -1,5 +1,6 @@
 """Algorithm 1: statuses, termination and the no-FC cases (the reference tests check C2)."""
 
+import jax
 import numpy as np
 import pytest
 
@@ -104,3 +105,47 @@ def test_modes_on_two_finger_bases():
         g = np.column_stack([np.repeat(any_.bases[r][None], len(any_.completions[r]), 0),
                              any_.completions[r]])
         assert jg.is_force_closure(obj, model, g).all()
+
+
+def test_two_antipodal_frictional_contacts_span_all_of_their_hyperplane():
+    """Two opposite contacts with friction: the origin is inside the hull of S within H0, so
+    cone(S) has no facets and every contact with wrenches on both sides of H0 completes S."""
+    from jaxgrasp import alg1, hull
+    from jaxgrasp.contact import object_wrenches
+    from reference import ref_force_closure_lp
+
+    obj, model = jg.load_object("box"), jg.ContactModel(3, mu=0.5, cone_edges=8)
+    top = np.flatnonzero(obj.normals[:, 2] < -0.99)
+    bottom = np.flatnonzero(obj.normals[:, 2] > 0.99)
+    gap = np.linalg.norm(obj.points[top, None, :2] - obj.points[None, bottom, :2], axis=2)
+    i, j = np.unravel_index(np.argmin(gap), gap.shape)
+    base = np.array([top[i], bottom[j]])
+    with jax.enable_x64(True):
+        table = object_wrenches(obj, model)
+        normals, u = hull.cone_facets(table[base].reshape(-1, 6))
+        assert len(normals) == 0 and u is not None
+        _, c2 = alg1.classify_against_cone(table, base, "any")
+    rng = np.random.default_rng(0)
+    inside, outside = np.flatnonzero(c2), np.setdiff1d(np.flatnonzero(~c2), base)
+    assert len(inside) and len(outside)
+    for c in rng.choice(inside, 10, replace=False):
+        assert ref_force_closure_lp(table[np.r_[base, c]].reshape(-1, 6)), c
+    for c in rng.choice(outside, min(10, len(outside)), replace=False):
+        assert not ref_force_closure_lp(table[np.r_[base, c]].reshape(-1, 6)), c
+
+
+def test_initial_sets_are_uniform_and_distinct():
+    """Restart i's first S: distinct contacts, every ordered choice equally likely (chi-square)."""
+    from scipy.stats import chisquare
+
+    from jaxgrasp import alg1
+
+    with jax.enable_x64(True):
+        keys = jax.random.split(jax.random.PRNGKey(1), 60_000)
+        sets = np.asarray(jax.jit(jax.vmap(lambda k: alg1._initial_set(k, 5, 3)))(keys))
+    assert np.all((sets[:, 0] != sets[:, 1]) & (sets[:, 0] != sets[:, 2]) & (sets[:, 1] != sets[:, 2]))
+    assert sets.min() == 0 and sets.max() == 4
+    counts = np.bincount(sets[:, 0] * 25 + sets[:, 1] * 5 + sets[:, 2], minlength=125)
+    observed = counts[counts > 0]
+    assert len(observed) == 60                      # 5 * 4 * 3 ordered choices
+    assert chisquare(observed).pvalue > 1e-4
