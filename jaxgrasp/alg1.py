@@ -152,6 +152,23 @@ def _simplex_chunk(max_iter, wrenches, keys, active):
     return jax.lax.map(one, (keys, active))
 
 
+_POINT_BLOCK = 64  # points per block of the classification: (block, m, F) products stay small
+
+
+def _by_point_blocks(classify, wrenches, base):
+    """Runs classify(block (B, m, 6)) -> (c1, c2_any, c2_all) over blocks of points (lax.map),
+    so that the (N, m, F) products against hundreds of facets never exist at once (at 4750
+    points, 8 edges and 1000 facets they would take 300 MB and most of the time), then drops S
+    from C2 and adds it to C1."""
+    n = wrenches.shape[0]
+    padded = -(-n // _POINT_BLOCK) * _POINT_BLOCK
+    blocks = jnp.concatenate([wrenches, jnp.repeat(wrenches[:1], padded - n, axis=0)])
+    out = jax.lax.map(classify, blocks.reshape(-1, _POINT_BLOCK, *wrenches.shape[1:]))
+    c1, c2_any, c2_all = (x.reshape(-1)[:n] for x in out)
+    in_s = jnp.zeros(n, bool).at[base].set(True)
+    return c1 | in_s, c2_any & ~in_s, c2_all & ~in_s
+
+
 @jax.jit
 def _classify_cone(wrenches, normals, base):
     """Points against cone(S) given its facet normals (F, 6), padded by repetition.
@@ -159,12 +176,12 @@ def _classify_cone(wrenches, normals, base):
     Returns (c1, c2_any, c2_all), each (N,) bool over contacts: all wrenches in cone(S);
     any / all wrenches strictly in C2.
     """
-    d = jnp.einsum("nmk,fk->nmf", wrenches, normals)
-    in_c2 = jnp.min(d, axis=-1) > CLASSIFY_TOL
-    in_c1 = jnp.max(d, axis=-1) < CLASSIFY_TOL
-    in_s = jnp.zeros(wrenches.shape[0], bool).at[base].set(True)
-    return (jnp.all(in_c1, axis=1) | in_s, jnp.any(in_c2, axis=1) & ~in_s,
-            jnp.all(in_c2, axis=1) & ~in_s)
+    def classify(w):
+        d = jnp.einsum("nmk,fk->nmf", w, normals)
+        in_c2 = jnp.min(d, axis=-1) > CLASSIFY_TOL
+        in_c1 = jnp.max(d, axis=-1) < CLASSIFY_TOL
+        return jnp.all(in_c1, axis=1), jnp.any(in_c2, axis=1), jnp.all(in_c2, axis=1)
+    return _by_point_blocks(classify, wrenches, base)
 
 
 @jax.jit
@@ -181,17 +198,18 @@ def _classify_flat_cone(wrenches, normals, u, base):
     Returns:
       (c1, c2_any, c2_all) as _classify_cone; c1 is S itself (nothing else is ruled out).
     """
-    side = wrenches @ u                                                     # (N, m)
-    pair = (side[:, :, None] > CLASSIFY_TOL) & (side[:, None, :] < -CLASSIFY_TOL)
-    z = (-side[:, None, :, None] * wrenches[:, :, None, :]
-         + side[:, :, None, None] * wrenches[:, None, :, :])                # (N, m, m, 6)
-    d = jnp.einsum("nijk,fk->nijf", z, normals)
-    scale = jnp.linalg.norm(z, axis=-1)
-    in_c2 = jnp.min(d, axis=-1) > CLASSIFY_TOL * jnp.maximum(scale, 1e-300)
-    in_s = jnp.zeros(wrenches.shape[0], bool).at[base].set(True)
-    any_c2 = jnp.any(pair & in_c2, axis=(1, 2)) & ~in_s
-    all_c2 = any_c2 & jnp.all(~pair | in_c2, axis=(1, 2))
-    return in_s, any_c2, all_c2
+    def classify(w):
+        side = w @ u                                                        # (B, m)
+        pair = (side[:, :, None] > CLASSIFY_TOL) & (side[:, None, :] < -CLASSIFY_TOL)
+        z = (-side[:, None, :, None] * w[:, :, None, :]
+             + side[:, :, None, None] * w[:, None, :, :])                   # (B, m, m, 6)
+        d = jnp.einsum("nijk,fk->nijf", z, normals)
+        scale = jnp.linalg.norm(z, axis=-1)
+        in_c2 = jnp.min(d, axis=-1) > CLASSIFY_TOL * jnp.maximum(scale, 1e-300)
+        any_c2 = jnp.any(pair & in_c2, axis=(1, 2))
+        all_c2 = any_c2 & jnp.all(~pair | in_c2, axis=(1, 2))
+        return jnp.zeros_like(any_c2), any_c2, all_c2
+    return _by_point_blocks(classify, wrenches, base)
 
 
 _replace_jit = jax.jit(_replace_nearest)
