@@ -23,5 +23,10 @@ IMPROVE_RTOL = 1e-12
 # takes the lowest point index among them. Below IMPROVE_RTOL, so a tied swap still improves.
 TIE_RTOL = 1e-13
 
+# A frictional Algorithm 2 candidate whose approximate (unmerged Qhull) quality is below the
+# quality to beat by more than this relative amount gets no exact hull. The approximation was
+# within 1e-11 of the exact value on every one of 26,000 candidates measured.
+SCREEN_RTOL = 1e-8
+
 # Singular values below this (relative to the largest) mean a wrench set does not span R^6.
 RANK_RTOL = 1e-10

@@ -15,8 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxgrasp import _jax
-from jaxgrasp._tolerances import CLASSIFY_TOL, IMPROVE_RTOL
-from jaxgrasp.hull import closest_facet, hull, largest_ball
+from jaxgrasp._tolerances import CLASSIFY_TOL, IMPROVE_RTOL, SCREEN_RTOL
+from jaxgrasp.hull import closest_facet, hull, largest_ball, largest_ball_estimate
 
 
 def _directions(table, grasp, facet_contacts, current_hull):
@@ -35,7 +35,7 @@ def _directions(table, grasp, facet_contacts, current_hull):
     return normals[np.sort(first)]
 
 
-_BOUND_BLOCK = 128  # candidates per block: a block's (block, m, U) products stay small
+_BOUND_BLOCK = 128  # divides 512; candidates per block: a block's (block, m, U) products stay small
 
 
 @jax.jit
@@ -70,7 +70,7 @@ def candidate_bounds(table, grasp, facet_contacts, candidates, directions):
     padded = np.resize(directions, (u, 6))  # repeated directions change no min or max
     own = np.max(np.asarray(table)[grasp] @ padded.T, axis=1)      # (n, U)
     rest = np.stack([np.max(np.delete(own, j, axis=0), axis=0) for j in facet_contacts])
-    c = max(_BOUND_BLOCK, _jax.bucket(len(candidates)))
+    c = -(-len(candidates) // 512) * 512  # few shapes, little padding
     out = _jax.run(_bounds_kernel, table, jnp.asarray(np.resize(candidates, c)),
                    jnp.asarray(padded), jnp.asarray(rest))
     return np.asarray(out)[:len(candidates)]
@@ -111,7 +111,11 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
                 break                          # no remaining bound can win
             trial = grasp.copy()
             trial[facet_contacts[col]] = candidates[c]
-            q = largest_ball(table[trial].reshape(-1, 6))
+            wrenches = table[trial].reshape(-1, 6)
+            estimate = largest_ball_estimate(wrenches)  # most candidates lose: screen first
+            if estimate is not None and estimate <= best_q * (1 - SCREEN_RTOL):
+                continue
+            q = largest_ball(wrenches)
             if q > best_q:
                 best_q, best = q, trial
                 if first:

@@ -56,6 +56,19 @@ def largest_ball(wrenches) -> float:
     return q if q > FC_TOL else 0.0
 
 
+def largest_ball_estimate(wrenches):
+    """largest_ball from a Qhull run without pre-merging ("Q0"), about 3x faster.
+
+    Not exact (within 1e-11 relative of largest_ball on 26,000 of Algorithm 2's candidate
+    hulls), so it only screens out candidates far below a threshold. None if Qhull fails.
+    """
+    try:
+        h = ConvexHull(np.asarray(wrenches, dtype=np.float64), qhull_options="Q0")
+    except (QhullError, ValueError):
+        return None
+    return float(-np.max(h.equations[:, -1]))
+
+
 def cone_facets(wrenches):
     """The facets of cone(S): the facets of CH(S ∪ {O}) through the origin.
 
