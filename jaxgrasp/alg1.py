@@ -77,11 +77,13 @@ def _initial_set(key, n_points, size):
     Draw i is uniform over the n_points - i unused indices: a uniform r in [0, n_points - i)
     steps past each earlier pick at or below it, in increasing order. jax.random.choice without
     replacement shuffles all n_points instead (1.7 ms at 4750 points, more than a restart)."""
-    picks = jnp.zeros((0,), jnp.int64)
-    for i, k in enumerate(jax.random.split(_split(key)[0], size)):
-        r = jax.random.randint(k, (), 0, n_points - i, dtype=jnp.int64)
+    draws = jax.random.randint(_split(key)[0], (size,), 0, n_points - jnp.arange(size),
+                               dtype=jnp.int64)
+    picks = draws[:1]
+    for i in range(1, size):
+        r, earlier = draws[i], jnp.sort(picks)
         for p in range(i):
-            r = r + (r >= jnp.sort(picks)[p])
+            r = r + (r >= earlier[p])
         picks = jnp.append(picks, r)
     return picks
 
@@ -213,13 +215,6 @@ def _classify_flat_cone(wrenches, normals, u, base):
 
 
 _replace_jit = jax.jit(_replace_nearest)
-
-
-@jax.jit
-def _pick_positions(keys, counts):
-    """(R,) a seeded uniform position in [0, counts) for each restart's list of completions."""
-    return jax.vmap(lambda k, n: jax.random.randint(_split(k)[2], (), 0, jnp.maximum(n, 1)))(
-        keys, counts)
 
 
 _initial_jit = jax.jit(lambda n_points, size, key: _initial_set(key, n_points, size),
@@ -364,12 +359,11 @@ def find_fc_grasps(obj, model: ContactModel, restarts=64, seed=0, mode="any", ma
             lambda key: _cone_search(table, normal_wrenches, key, n - 1, mode, max_iter), keys)
         base, c2, iterations, status = (np.array(x) for x in zip(*runs))
         completions = [np.flatnonzero(row) for row in c2]
-    counts = np.array([len(c) for c in completions], np.int64)
-    position = np.asarray(_jax.run(_pick_positions, keys, jnp.asarray(counts)))
-    found = status == FOUND
+    found, key_words = status == FOUND, np.asarray(keys, np.uint32)
     grasps = np.full((restarts, n), -1, np.int64)
-    for r in np.flatnonzero(found):
-        grasps[r] = np.append(base[r], completions[r][position[r]])
+    for r in np.flatnonzero(found):  # a uniform completion, seeded by the restart's own key
+        pick = np.random.default_rng(key_words[r]).integers(len(completions[r]))
+        grasps[r] = np.append(base[r], completions[r][pick])
     return FCResult(status == FOUND, grasps, base.astype(np.int64), completions,
                     iterations.astype(np.int64), np.array([STATUS_NAMES[int(s)] for s in status]))
 

@@ -43,20 +43,21 @@ def simplex_facets(vertices):
 def _simplex_qualities(columns):
     """Largest-ball radii of B 6-simplices at once, 0 when the origin is not strictly inside.
 
-    The same quantity as simplex_facets, for many grasps: the batch runs along the minor axis
-    and the 7x7 Gauss-Jordan elimination (partial pivoting) is unrolled into scalar operations
-    on (B,) vectors, so XLA makes it one vectorised loop; a batched jnp.linalg.inv of 7x7
-    matrices is about 4x slower on a CPU.
+    The same quantity as simplex_facets, for many grasps, from the 6x6 matrix D of edges
+    v_k - v_7: the barycentric rows are a_k = (D^-1)_k, b_k = -a_k·v_7 for k < 7, and
+    a_7 = -Σ a_k, b_7 = 1 - Σ b_k. The batch runs along the minor axis and the Gauss-Jordan
+    elimination (partial pivoting) is unrolled into scalar operations on (B,) vectors, so XLA
+    makes it one vectorised loop: a batched jnp.linalg.inv is about 4x slower on a CPU.
 
     Args:
       columns: (6, 7, B) the seven wrenches v_k of each simplex.
     Returns:
       (B,) float.
     """
-    n, batch = 7, columns.shape[-1]
+    n, batch = 6, columns.shape[-1]
     one, zero = jnp.ones(batch, columns.dtype), jnp.zeros(batch, columns.dtype)
-    m = [[columns[i, k] for k in range(n)] for i in range(6)] + [[one] * n]
-    rows = [m[r] + [one if c == r else zero for c in range(n)] for r in range(n)]  # [M | I]
+    d = [[columns[i, k] - columns[i, 6] for k in range(n)] for i in range(n)]   # D[i][k]
+    rows = [d[r] + [one if c == r else zero for c in range(n)] for r in range(n)]  # [D | I]
     for k in range(n):
         pivot, size = rows[k], jnp.abs(rows[k][k])
         for i in range(k + 1, n):  # bring the largest |entry| of column k to row k
@@ -70,15 +71,17 @@ def _simplex_qualities(columns):
         for i in range(n):
             if i != k:
                 rows[i] = [x - rows[i][k] * y for x, y in zip(rows[i], rows[k])]
-    inv = [row[n:] for row in rows]               # row k: (a_k, b_k) of β_k(x) = a_k·x + b_k
-    residual = zero
+    inv = [row[n:] for row in rows]                      # rows a_k of D^-1
+    residual = zero                                      # D D^-1 = I, else no simplex
     for r in range(n):
         for c in range(n):
-            entry = sum(m[r][j] * inv[j][c] for j in range(n)) - (1.0 if r == c else 0.0)
+            entry = sum(d[r][j] * inv[j][c] for j in range(n)) - (1.0 if r == c else 0.0)
             residual = jnp.maximum(residual, jnp.abs(entry))
-    b = [inv[k][6] for k in range(n)]
+    a = inv + [[-sum(inv[k][c] for k in range(n)) for c in range(n)]]
+    b = [-sum(inv[k][c] * columns[c, 6] for c in range(n)) for k in range(n)]
+    b.append(1.0 - sum(b))
     distance = functools.reduce(jnp.minimum, [
-        b[k] / jnp.sqrt(sum(inv[k][c] ** 2 for c in range(6))) for k in range(n)])
+        b[k] / jnp.sqrt(sum(a[k][c] ** 2 for c in range(n))) for k in range(n + 1)])
     inside = ((residual < _SINGULAR_RESIDUAL) & functools.reduce(jnp.logical_and, [x > 0 for x in b])
               & (distance > FC_TOL))
     return jnp.where(inside, distance, 0.0)
