@@ -6,7 +6,7 @@ is labelled explored, a random point of Ω - C1 - C2 that is not explored replac
 S nearest to it in wrench space, and the search goes on.
 
 Seven frictionless contacts: S is a 6x6 basis, cone coordinates λ = S^-T w come from one inverse,
-and the whole loop runs in JAX (lax.while_loop, vmapped over restarts). Otherwise cone(S) has
+and the whole loop runs in JAX (lax.while_loop; restarts in chunks through lax.map). Otherwise cone(S) has
 facets that Qhull finds (hull of S ∪ {O}); a jitted kernel classifies every point against them.
 """
 
