@@ -90,6 +90,17 @@ def swap_qualities(a, b, columns):
     return rows
 
 
+_POINT_BLOCK = 65536  # points scored at a time on large objects (at 330k points: 2x faster)
+
+
+def point_blocks(wrenches_t):
+    """(6, N) wrenches padded with zero columns to whole blocks of _POINT_BLOCK (above that)."""
+    n = wrenches_t.shape[1]
+    if n <= _POINT_BLOCK:
+        return wrenches_t
+    return np.pad(wrenches_t, ((0, 0), (0, -n % _POINT_BLOCK)))
+
+
 class _State(typing.NamedTuple):
     grasp: jax.Array      # (7,) int
     quality: jax.Array    # ()
@@ -99,7 +110,10 @@ class _State(typing.NamedTuple):
 
 
 def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
-    """One restart: wrenches_t (6, N), grasp (7,) FC. Returns the final _State."""
+    """One restart: wrenches_t (6, N) padded by point_blocks, grasp (7,) FC. Returns the final
+    _State."""
+    size = min(wrenches_t.shape[1], _POINT_BLOCK)
+    blocks = wrenches_t.shape[1] // size
 
     def current(g):
         a, b, ok = simplex_facets(wrenches_t[:, g].T)
@@ -112,9 +126,18 @@ def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
         # F_Q's six vertices first, then q: the loops over replaceable vertices are static.
         order = jnp.append(jnp.arange(6) + (jnp.arange(6) >= q_idx), q_idx)
         a, b = a[order], b[order]
-        # Ω_C: beyond F_Q. The grasp's own vertices have β_q = 0 or 1 and are never in it.
-        beyond = a[6] @ wrenches_t + b[6] < -CLASSIFY_TOL
-        best = jnp.where(beyond, functools.reduce(jnp.maximum, swap_qualities(a, b, wrenches_t)), 0.0)
+        def block_best(columns):
+            # Ω_C: beyond F_Q. The grasp's own vertices have β_q = 0 or 1 and are never in it,
+            # nor is the zero padding (β_q = b_q > 0).
+            beyond = a[6] @ columns + b[6] < -CLASSIFY_TOL
+            return jnp.where(beyond, functools.reduce(jnp.maximum, swap_qualities(a, b, columns)), 0.0)
+
+        if blocks == 1:
+            best = block_best(wrenches_t)
+        else:  # windows of the points, so that the kernel's temporaries stay in the cache
+            best = jax.lax.fori_loop(0, blocks, lambda i, out: jax.lax.dynamic_update_slice(
+                out, block_best(jax.lax.dynamic_slice(wrenches_t, (0, i * size), (6, size))),
+                (i * size,)), jnp.zeros(wrenches_t.shape[1]))
         # The tie rule, for both strategies: the lowest point index, then the lowest vertex.
         # "first" takes the first improving swap, "best" the first within TIE_RTOL of the best
         # (squared qualities here), so that rounding differences between builds rarely matter.
@@ -176,7 +199,7 @@ def optimize(obj, model: ContactModel, grasps, strategy="best", max_iter=200) ->
     iterations = np.zeros(len(g), np.int64)
     histories = [np.zeros(1) for _ in range(len(g))]
     if len(live) and model.simplex:
-        wrenches_t = jnp.asarray(np.ascontiguousarray(table[:, 0, :].T))
+        wrenches_t = jnp.asarray(point_blocks(np.ascontiguousarray(table[:, 0, :].T)))
         static = (strategy == "first", int(max_iter))
         finals = _jax.map_chunks(lambda rows, active: _jax.run(
             _simplex_chunk, wrenches_t, rows, active, static=static), g[live])

@@ -149,3 +149,19 @@ def test_frictional_screen_changes_no_path(knight, monkeypatch, strategy):
     assert np.array_equal(screened.grasps, exact.grasps)
     np.testing.assert_array_equal(screened.history, exact.history)
     assert np.all(screened.iterations > 0)
+
+
+@pytest.mark.parametrize("strategy", ["best", "first"])
+def test_point_blocks_change_nothing(knight, monkeypatch, strategy):
+    """Large objects are scored in windows of points; with small windows on the knight the
+    optimiser takes exactly the same swaps as with the whole object at once."""
+    from jaxgrasp import alg2
+
+    model = jg.ContactModel(7)
+    start = jg.find_fc_grasps(knight, model, restarts=8, seed=1).grasps
+    whole = jg.optimize(knight, model, start, strategy=strategy)
+    monkeypatch.setattr(alg2, "_POINT_BLOCK", 1024)  # 4750 points: 5 windows, the last padded
+    blocked = jg.optimize(knight, model, start, strategy=strategy)
+    assert np.array_equal(whole.grasps, blocked.grasps)
+    np.testing.assert_array_equal(whole.history, blocked.history)
+    assert np.all(whole.iterations > 0)
