@@ -6,8 +6,9 @@ is labelled explored, a random point of Ω - C1 - C2 that is not explored replac
 S nearest to it in wrench space, and the search goes on.
 
 Seven frictionless contacts: S is a 6x6 basis, cone coordinates λ = S^-T w come from one inverse,
-and the whole loop runs in JAX (lax.while_loop; restarts in chunks through lax.map). Otherwise cone(S) has
-facets that Qhull finds (hull of S ∪ {O}); a jitted kernel classifies every point against them.
+and the whole loop runs in JAX (lax.while_loop; restarts in chunks through lax.map).
+Otherwise cone(S) has facets that Qhull finds (hull of S ∪ {O}); a jitted kernel classifies
+every point against them.
 """
 
 from __future__ import annotations
@@ -67,7 +68,9 @@ def restart_keys(seed, first, count):
 
 
 def _split(key):
-    """A restart's three streams: initial set, replacements, choice of completion."""
+    """A restart's streams: initial set, replacements. (The third is unused: the completion is
+    picked on the host by a NumPy generator seeded with the restart's key; the split stays
+    three-way so that the first two streams, hence every seeded result, stay as they are.)"""
     return jax.random.split(key, 3)
 
 
@@ -154,7 +157,7 @@ def _simplex_chunk(max_iter, wrenches, keys, active):
     return jax.lax.map(one, (keys, active))
 
 
-_POINT_BLOCK = 64  # points per block of the classification: (block, m, F) products stay small
+_CLASSIFY_BLOCK = 64  # points per block of the classification: (block, m, F) products stay small
 
 
 def _by_point_blocks(classify, wrenches, base):
@@ -163,9 +166,9 @@ def _by_point_blocks(classify, wrenches, base):
     points, 8 edges and 1000 facets they would take 300 MB and most of the time), then drops S
     from C2 and adds it to C1."""
     n = wrenches.shape[0]
-    padded = -(-n // _POINT_BLOCK) * _POINT_BLOCK
+    padded = -(-n // _CLASSIFY_BLOCK) * _CLASSIFY_BLOCK
     blocks = jnp.concatenate([wrenches, jnp.repeat(wrenches[:1], padded - n, axis=0)])
-    out = jax.lax.map(classify, blocks.reshape(-1, _POINT_BLOCK, *wrenches.shape[1:]))
+    out = jax.lax.map(classify, blocks.reshape(-1, _CLASSIFY_BLOCK, *wrenches.shape[1:]))
     c1, c2_any, c2_all = (x.reshape(-1)[:n] for x in out)
     in_s = jnp.zeros(n, bool).at[base].set(True)
     return c1 | in_s, c2_any & ~in_s, c2_all & ~in_s

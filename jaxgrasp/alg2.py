@@ -7,7 +7,8 @@ that replaces a contact of F_Q by a point beyond F_Q (Ω_C). A better one become
 Seven frictionless contacts (here): the hull is a simplex with barycentric rows (a_k, b_k), and
 replacing vertex j by w is a rank-one change of M, so every candidate's quality follows in O(7)
 from β(w) = A w + b (Sherman–Morrison): no hull and no inverse per candidate. The loop runs in
-JAX (lax.while_loop), restarts one after another in chunks (lax.map). Other models: `jaxgrasp.alg2_hull` (Qhull with support bounds).
+JAX (lax.while_loop), restarts one after another in chunks (lax.map). Other models:
+`jaxgrasp.alg2_hull` (Qhull with support bounds).
 """
 
 from __future__ import annotations

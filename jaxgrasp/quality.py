@@ -2,8 +2,8 @@
 
 Seven frictionless contacts make a 6-simplex, whose facets come from one 7x7 inverse: the rows
 (a_k, b_k) of M^-1, M = [[v_1 .. v_7], [1 .. 1]], are barycentric coordinate functions, the
-origin is inside when every b_k > 0, and the facet opposite v_k is b_k / |a_k| away. That kernel
-runs in JAX over any batch of grasps. Every other model takes a Qhull hull per grasp, except the
+origin is inside when every b_k > 0, and the facet opposite v_k is b_k / |a_k| away. A batched
+kernel gets the same rows from the 6x6 edge matrix of each simplex, for any number of grasps. Every other model takes a Qhull hull per grasp, except the
 grasps that a cheap separating direction proves not force closure.
 """
 
@@ -87,7 +87,7 @@ def _simplex_qualities(columns):
     return jnp.where(inside, distance, 0.0)
 
 
-_BLOCK = 256  # simplices per vectorised block: a block's [M | I] stays in the L1/L2 cache
+_BLOCK = 256  # simplices per vectorised block: a block's [D | I] stays in the L1/L2 cache
 
 
 @jax.jit
@@ -113,10 +113,10 @@ def _separated(wrenches):
         scale = jnp.max(jnp.abs(w))
 
         def step(_, p):
-            support = w[jnp.argmin(w @ p)]
-            d = support - p
+            s = w @ p                     # once: the support point and the stopping test
+            d = w[jnp.argmin(s)] - p
             t = jnp.clip(-(p @ d) / jnp.maximum(d @ d, 1e-300), 0.0, 1.0)
-            return jnp.where(jnp.min(w @ p) > 0, p, p + t * d)
+            return jnp.where(jnp.min(s) > 0, p, p + t * d)
 
         p = jax.lax.fori_loop(0, _SEPARATION_STEPS, step, w[jnp.argmin(jnp.sum(w * w, axis=1))])
         return jnp.min(w @ p) > 1e-12 * jnp.linalg.norm(p) * scale
