@@ -48,47 +48,69 @@ class OptResult(typing.NamedTuple):
 
 
 def swap_qualities(a, b, columns):
-    """Squared quality of every grasp that swaps a vertex v_j (j < 6) for a new wrench w.
+    """The squared quality of the grasp that swaps a new wrench w into the simplex, for every
+    candidate w beyond F_Q (Ω_C), and the vertex it replaces.
 
     Replacing v_j by w changes column j of M; with β(w) = A w + b, Sherman–Morrison gives the
-    new rows row'_j = row_j / β_j and row'_k = row_k - (β_k / β_j) row_j, hence the new origin
-    coordinates b' and squared norms |a'|^2 from b, the Gram matrix of the a_k, and β alone: no
-    hull and no inverse per candidate. The facet opposite w is the old facet opposite v_j, so
-    its distance d_j is the same for every w and computed once: swaps bound by it tie exactly,
-    bit for bit, and the tie rule decides.
+    new rows row'_j = row_j / β_j and row'_k = row_k - (β_k / β_j) row_j. Multiplied through by
+    β_j, facet k of the new simplex has offset b_k β_j - β_k b_j and normal β_j a_k - β_k a_j,
+    so its squared distance is (b_k β_j - β_k b_j)^2 / |β_j a_k - β_k a_j|^2, from b, the Gram
+    matrix of the a_k, and β alone: no hull and no inverse per candidate. The new grasp is FC
+    when every new offset is positive, that is when β_j / b_j > β_k / b_k for every k ≠ j (all
+    b_k > 0): so at most one swap per candidate is FC, the one with the largest β_j / b_j, and
+    only its six facets are scored. The facet opposite w is the old facet opposite v_j, so its
+    fraction b_j^2 / |a_j|^2 is the same for every w: swaps bound by it tie exactly, bit for bit,
+    and the tie rule decides.
 
-    Candidates run along the minor axis and all (j, k) pairs are unrolled, so that the whole
-    computation is one fused loop over the points (3x faster than (N, 6, 7) arrays on a CPU).
-    The minimum over k compares fractions by cross-multiplying: one division per swap.
+    Candidates run along the minor axis and the loops over vertices are unrolled, so that XLA
+    makes one fused loop over the points. Minima compare fractions by cross-multiplying, and the
+    only division is the last: one per point (a division per (j, k), r = β_k / β_j, made XLA
+    split the kernel into a dozen loops that each recomputed β: 2.7x slower).
 
     Args:
       a: (7, 6), b: (7,) the rows β_k(x) = a_k·x + b_k of the current simplex, ordered so that
         row 6 is F_Q (the vertex that stays).
       columns: (6, P) candidate wrenches.
     Returns:
-      list of 6 (P,) arrays: the squared quality with v_j replaced by candidate p, 0 if not FC.
+      (P,) squared qualities, 0 where w is not beyond F_Q or the swap is not FC; (P,) int32 the
+      vertex j < 6 that w replaces.
     """
     g = jnp.sum(a * a, axis=1)
     gram = a @ a.T
     beta = [sum(a[k, i] * columns[i] for i in range(6)) + b[k] for k in range(7)]
-    rows = []
-    for j in range(6):
-        usable = jnp.abs(beta[j]) > CLASSIFY_TOL                 # else the new M is singular
-        inv = 1.0 / jnp.where(usable, beta[j], 1.0)
-        fc = usable & (inv > 0)                                  # b'_j = b_j / β_j, b_j > 0
-        num, den = b[j] ** 2, g[j]                                # the facet opposite w: d_j^2
-        for k in range(7):
-            if k != j:
-                r = beta[k] * inv
-                bk = b[k] - r * b[j]
-                fc &= bk > 0
-                n2 = bk * bk
-                d2 = jnp.maximum(g[k] - 2 * r * gram[j, k] + r * r * g[j], 1e-300)
-                smaller = n2 * den < num * d2
-                num, den = jnp.where(smaller, n2, num), jnp.where(smaller, d2, den)
-        q2 = num / den
-        rows.append(jnp.where(fc & (q2 > FC_TOL ** 2), q2, 0.0))
-    return rows
+    inv_b = 1.0 / b
+    ratio, vertex = beta[0] * inv_b[0], jnp.zeros(columns.shape[1], jnp.int32)
+    for m in range(1, 6):
+        r = beta[m] * inv_b[m]
+        vertex = jnp.where(r > ratio, m, vertex)
+        ratio = jnp.maximum(r, ratio)
+    is_vertex = [vertex == m for m in range(6)]
+
+    def pick(values):  # per candidate: values[vertex]
+        out = values[0]
+        for m in range(1, 6):
+            out = jnp.where(is_vertex[m], values[m], out)
+        return out
+
+    bj, gj, beta_j = pick(b[:6]), pick(g[:6]), pick(beta[:6])
+    # The grasp's own vertices have β_q = 0 or 1 and are never beyond F_Q, nor is the zero
+    # padding of point_blocks (β_q = b_q > 0). β_j ≈ 0 would make the new M singular.
+    fc = (beta[6] < -CLASSIFY_TOL) & (beta_j > CLASSIFY_TOL)
+    num, den = bj * bj, gj                                          # the facet opposite w
+    for k in range(7):
+        offset = b[k] * beta_j - beta[k] * bj
+        d2 = jnp.maximum(gj * beta[k] * beta[k] - 2 * pick(gram[:6, k]) * beta_j * beta[k]
+                         + g[k] * beta_j * beta_j, 1e-300)
+        n2 = offset * offset
+        smaller = n2 * den < num * d2
+        if k < 6:  # facet k of the new simplex, unless k is the vertex replaced
+            fc &= is_vertex[k] | (offset > 0)
+            smaller &= ~is_vertex[k]
+        else:
+            fc &= offset > 0
+        num, den = jnp.where(smaller, n2, num), jnp.where(smaller, d2, den)
+    q2 = jnp.where(fc, num, 0.0) / den  # fc inside the division: XLA then fuses all of it
+    return jnp.where(q2 > FC_TOL ** 2, q2, 0.0), vertex
 
 
 _POINT_BLOCK = 65536  # points scored at a time on large objects (at 330k points: 2x faster)
@@ -127,19 +149,14 @@ def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
         # F_Q's six vertices first, then q: the loops over replaceable vertices are static.
         order = jnp.append(jnp.arange(6) + (jnp.arange(6) >= q_idx), q_idx)
         a, b = a[order], b[order]
-        def block_best(columns):
-            # Ω_C: beyond F_Q. The grasp's own vertices have β_q = 0 or 1 and are never in it,
-            # nor is the zero padding (β_q = b_q > 0).
-            beyond = a[6] @ columns + b[6] < -CLASSIFY_TOL
-            return jnp.where(beyond, functools.reduce(jnp.maximum, swap_qualities(a, b, columns)), 0.0)
-
+        block_best = lambda columns: swap_qualities(a, b, columns)[0]
         if blocks == 1:
             best = block_best(wrenches_t)
         else:  # windows of the points, so that the kernel's temporaries stay in the cache
             best = jax.lax.fori_loop(0, blocks, lambda i, out: jax.lax.dynamic_update_slice(
                 out, block_best(jax.lax.dynamic_slice(wrenches_t, (0, i * size), (6, size))),
                 (i * size,)), jnp.zeros(wrenches_t.shape[1]))
-        # The tie rule, for both strategies: the lowest point index, then the lowest vertex.
+        # The tie rule, for both strategies: the lowest point index (a point has one FC swap).
         # "first" takes the first improving swap, "best" the first within TIE_RTOL of the best
         # (squared qualities here), so that rounding differences between builds rarely matter.
         floor = (state.quality * (1 + IMPROVE_RTOL)) ** 2
@@ -147,9 +164,8 @@ def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
         tied = (best > floor) & (best >= band)
         point = jnp.argmax(tied)
         improved = tied[point]
-        own = jnp.stack(swap_qualities(a, b, jax.lax.dynamic_slice_in_dim(wrenches_t, point, 1, 1)))[:, 0]
-        ok = (own > floor) & (own >= band)
-        column = order[jnp.where(jnp.any(ok), jnp.argmax(ok), jnp.argmax(own))]
+        _, vertex = swap_qualities(a, b, jax.lax.dynamic_slice_in_dim(wrenches_t, point, 1, 1))
+        column = order[vertex[0]]
         grasp = jnp.where(improved, state.grasp.at[column].set(point), state.grasp)
         # The accepted grasp's quality is recomputed from its own inverse, not the update.
         _, _, new_dist, _ = current(grasp)
