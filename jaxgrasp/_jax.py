@@ -14,6 +14,7 @@ import time
 
 import jax
 import numpy as np
+import threadpoolctl
 
 _EXECUTABLES = {}
 COMPILE_SECONDS = [0.0]  # total spent compiling, read by the driver to report compile time apart
@@ -101,7 +102,11 @@ def map_chunks(kernel, rows):
 def thread_map(fn, items):
     """[fn(x) for x in items] on one thread per core, in order (JAX and, for much of its work,
     Qhull release the GIL). The first item runs alone, so that it compiles once before any
-    thread could race to compile too; the x64 flag is per thread, so each enables it."""
+    thread could race to compile too; the x64 flag is per thread, so each enables it.
+
+    While the pool runs, BLAS (NumPy's OpenBLAS) is held to one thread: it otherwise starts a
+    thread per core inside each of our threads, and two threads of the frictional Algorithm 2
+    then ran slower than one (W2: 1.1x the one-thread speed with BLAS threads, 1.55x without)."""
     items = list(items)
     if not items:
         return []
@@ -112,7 +117,8 @@ def thread_map(fn, items):
 
     out = [one(items[0])]
     if WORKERS > 1 and len(items) > 2:
-        with concurrent.futures.ThreadPoolExecutor(WORKERS) as pool:
+        with threadpoolctl.threadpool_limits(limits=1, user_api="blas"), \
+                concurrent.futures.ThreadPoolExecutor(WORKERS) as pool:
             out += list(pool.map(one, items[1:]))
     else:
         out += [one(x) for x in items[1:]]

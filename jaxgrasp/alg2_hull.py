@@ -16,18 +16,30 @@ import numpy as np
 
 from jaxgrasp import _jax
 from jaxgrasp._tolerances import CLASSIFY_TOL, IMPROVE_RTOL, SCREEN_RTOL
-from jaxgrasp.hull import closest_facet, hull, largest_ball, largest_ball_estimate
+from jaxgrasp.hull import ball_radius, closest_facet, estimate_hull, hull
 
 
-def _directions(table, grasp, facet_contacts, current_hull):
+def _directions(table, grasp, facet_contacts, current_hull, cache=None):
     """Unit directions for the bound: the current hull's facet normals and those of the hull
-    without each contact of F_Q (the facets a candidate must push out to win). All of them:
-    keeping only the nearest facets loosens the bound enough to cost 30x more exact hulls."""
-    normals = [current_hull.equations[:, :6]]
+    without each contact of F_Q (the facets a candidate must push out to win). Any unit vector
+    gives a valid bound, so the second kind come from the cheaper unmerged hulls.
+
+    cache: a dict kept across iterations. After replacing contact j, the hull without j is the
+    one the last iteration built, so each is looked up by the contacts left, in order."""
+    normals, fresh = [current_hull.equations[:, :6]], {}
     for j in facet_contacts:
-        rest = hull(np.delete(table[grasp], j, axis=0).reshape(-1, 6))
+        key = tuple(np.delete(grasp, j))
+        if cache is not None and key in cache:
+            rest = cache[key]
+        else:
+            rest = estimate_hull(np.delete(table[grasp], j, axis=0).reshape(-1, 6))
+            rest = None if rest is None else rest.equations[:, :6]
+        fresh[key] = rest
         if rest is not None:
-            normals.append(rest.equations[:, :6])
+            normals.append(rest)
+    if cache is not None:
+        cache.clear()
+        cache.update(fresh)
     # The hull without contact j keeps every facet of the current hull that avoids j's wrenches,
     # and Qhull's triangulation repeats the normal of a non-simplicial facet: drop repeats.
     normals = np.concatenate(normals)
@@ -35,7 +47,8 @@ def _directions(table, grasp, facet_contacts, current_hull):
     return normals[np.sort(first)]
 
 
-_BOUND_BLOCK = 128  # divides 512; candidates per block: a block's (block, m, U) products stay small
+_BOUND_BLOCK = 128   # candidates per step of the kernel: its (block, m, U) products stay small
+_BOUND_CALL = 512    # candidates per call: one compiled shape for any number of candidates
 
 
 @jax.jit
@@ -43,11 +56,11 @@ def _bounds_kernel(table, candidates, directions, rest):
     """Upper bounds on candidate qualities, min_u max(rest_j(u), h_c(u)).
 
     Args:
-      table: (N, m, 6) wrenches; candidates: (C,) point indices, C a multiple of _BOUND_BLOCK.
+      table: (N, m, 6) wrenches; candidates: (_BOUND_CALL,) point indices.
       directions: (U, 6) unit directions; rest: (J, U) support of the grasp without contact j.
     Returns:
-      (C, J) bounds. Blocks of candidates keep the (C, m, U) products out of memory (at 2500
-      candidates and 1000 directions they would take 150 MB).
+      (_BOUND_CALL, J) bounds. Blocks of candidates keep the (C, m, U) products out of memory
+      (at 2500 candidates and 1000 directions they would take 150 MB).
     """
     def block(idx):
         support = jnp.max(jnp.einsum("cmk,uk->cmu", table[idx], directions), axis=1)  # (B, U)
@@ -55,25 +68,98 @@ def _bounds_kernel(table, candidates, directions, rest):
     return jax.lax.map(block, candidates.reshape(-1, _BOUND_BLOCK)).reshape(-1, rest.shape[0])
 
 
-def candidate_bounds(table, grasp, facet_contacts, candidates, directions):
-    """Upper bounds on candidate qualities.
+def _kernel_bounds(table_j, candidates, directions, rest, fingers):
+    """_bounds_kernel over any number of candidates and directions, (C, J) as NumPy.
+
+    Padding by repetition changes no min or max, and keeps the compiled shapes few: U to a
+    power of two, J to the number of fingers, the candidates to whole calls."""
+    n_rest, u = len(rest), _jax.bucket(max(len(directions), 128))
+    padded = jnp.asarray(np.resize(directions, (u, 6)))
+    rest = jnp.asarray(np.resize(np.resize(rest.T, (u, n_rest)).T, (fingers, u)))
+    c = -(-len(candidates) // _BOUND_CALL) * _BOUND_CALL
+    calls = np.resize(candidates, c).reshape(-1, _BOUND_CALL)
+    out = [_jax.run(_bounds_kernel, table_j, jnp.asarray(idx), padded, rest) for idx in calls]
+    return np.concatenate([np.asarray(o) for o in out])[:len(candidates), :n_rest]
+
+
+def candidate_bounds(table_j, own, candidates, facet_contacts, directions, threshold):
+    """Upper bounds on candidate qualities, exact wherever they exceed `threshold`.
 
     Args:
-      table: (N, m, 6) wrenches (a JAX array); grasp: (n,) contacts; facet_contacts: (J,)
-        positions in the grasp that may be replaced; candidates: (C,) candidate points;
-      directions: (U, 6) unit directions.
+      table_j: (N, m, 6) wrenches, a JAX array; own: (n, m, 6) the grasp's wrenches;
+      candidates: (C,) point indices; facet_contacts: (J,) positions in the grasp that may be
+      replaced; directions: (U, 6) unit; threshold: the quality a candidate must beat.
     Returns:
-      (C, J) bound on the quality of the grasp with grasp[facet_contacts[j]] replaced by
-      candidates[c].
+      (C, J) bound on the quality of the grasp with contact facet_contacts[j] replaced by
+      candidates[c]: min over all directions where that is above threshold, else some value
+      below threshold (such a candidate can never win, and the caller never looks at it).
     """
-    u = _jax.bucket(max(len(directions), 128))
-    padded = np.resize(directions, (u, 6))  # repeated directions change no min or max
-    own = np.max(np.asarray(table)[grasp] @ padded.T, axis=1)      # (n, U)
-    rest = np.stack([np.max(np.delete(own, j, axis=0), axis=0) for j in facet_contacts])
-    c = -(-len(candidates) // 512) * 512  # few shapes, little padding
-    out = _jax.run(_bounds_kernel, table, jnp.asarray(np.resize(candidates, c)),
-                   jnp.asarray(padded), jnp.asarray(rest))
-    return np.asarray(out)[:len(candidates)]
+    support_own = np.max(own @ directions.T, axis=1)                             # (n, U)
+    rest = np.stack([np.max(np.delete(support_own, j, axis=0), axis=0) for j in facet_contacts])
+    # A bound below threshold is attained at a direction u with rest_j(u) below threshold: a
+    # first pass over only those (a quarter to a half of them) gives every such bound exactly,
+    # and the rows it leaves at or above threshold (a few percent after the first iteration)
+    # are redone over all directions.
+    low = np.min(rest, axis=0) < threshold
+    if not np.any(low):  # every bound is above threshold
+        return _kernel_bounds(table_j, candidates, directions, rest, len(own))
+    bounds = _kernel_bounds(table_j, candidates, directions[low], rest[:, low], len(own))
+    redo = np.flatnonzero(np.max(bounds, axis=1) >= threshold)
+    if len(redo):
+        bounds[redo] = _kernel_bounds(table_j, candidates[redo], directions, rest, len(own))
+    return bounds
+
+
+class _Cuts:
+    """Bounds from the facets of candidates already tried (cutting planes).
+
+    A candidate that loses has a facet at distance <= best_q from the origin; its normal u is a
+    direction along which other candidates are likely short too, and max(rest_j(u), h_c(u)) is
+    an upper bound on each of their qualities like any other direction's. Skipping a candidate
+    whose bound falls below best_q changes no result: it could not have improved. The bound is
+    evaluated only for the candidates the loop reaches (a few dozen of thousands).
+    """
+
+    def __init__(self, own, facet_contacts):
+        self.own = own.reshape(-1, 6)                                  # (n m, 6)
+        self.m = own.shape[1]
+        self.facet_contacts = facet_contacts
+        self.directions = np.zeros((0, 6))
+        self.rest = np.zeros((len(facet_contacts), 0))                 # (J, K)
+
+    def add(self, equations, best_q):
+        near = equations[-equations[:, -1] <= best_q]                  # facets that cut the ball
+        if len(near) == 0:
+            return
+        near = near[:, :6]                                             # (K, 6)
+        own = np.max((self.own @ near.T).reshape(-1, self.m, len(near)), axis=1)  # (n, K)
+        rest = np.stack([np.max(np.delete(own, j, axis=0), axis=0) for j in self.facet_contacts])
+        self.directions = np.concatenate([self.directions, near])
+        self.rest = np.concatenate([self.rest, rest], axis=1)
+
+    def bound(self, wrenches, col):
+        """The cut bound on replacing contact facet_contacts[col] by a point's (m, 6) wrenches."""
+        if len(self.directions) == 0:
+            return np.inf
+        support = np.max(wrenches @ self.directions.T, axis=0)        # (K,)
+        return float(np.min(np.maximum(self.rest[col], support)))
+
+
+def _descending(bounds):
+    """Flat indices of bounds in the order of np.argsort(-bounds, kind="stable"), lazily: the
+    loop usually stops within the first few dozen of thousands, so the largest are sorted
+    first and the rest only if it gets that far."""
+    flat = bounds.ravel()
+    head = min(len(flat), 256)
+    level = np.partition(flat, len(flat) - head)[len(flat) - head]   # the head-th largest
+    for part in (flat >= level, flat < level):                         # ties stay in index order
+        idx = np.flatnonzero(part)
+        yield from idx[np.argsort(-flat[idx], kind="stable")]
+
+
+def _screen(wrenches):
+    """The cheap hull that screens a candidate before its exact one (tests turn it off)."""
+    return estimate_hull(wrenches)
 
 
 def hull_optimize(table, grasp, first, max_iter, table_j=None):
@@ -91,37 +177,45 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
     n_points, m, _ = table.shape
     table_j = jnp.asarray(table) if table_j is None else table_j
     grasp = np.array(grasp)
-    quality = largest_ball(table[grasp].reshape(-1, 6))
-    history = [quality]
+    current = hull(table[grasp].reshape(-1, 6))
+    quality = ball_radius(current)
+    history, rest_hulls = [quality], {}
     while quality > 0 and len(history) <= max_iter:
-        current = hull(table[grasp].reshape(-1, 6))
         plane, facet_contacts = closest_facet(current, m)
         beyond = np.max(table @ plane[:6] + plane[6], axis=1) > CLASSIFY_TOL   # Ω_C
         beyond[grasp] = False
         candidates = np.flatnonzero(beyond)
         if len(candidates) == 0:
             break
-        directions = _directions(table, grasp, facet_contacts, current)
-        bounds = candidate_bounds(table_j, grasp, facet_contacts, candidates, directions)
+        directions = _directions(table, grasp, facet_contacts, current, rest_hulls)
+        own, candidate_wrenches = table[grasp], table[candidates]
         threshold = quality * (1 + IMPROVE_RTOL)
-        best_q, best = threshold, None
-        for flat in np.argsort(-bounds, axis=None, kind="stable"):
+        bounds = candidate_bounds(table_j, own, candidates, facet_contacts, directions, threshold)
+        best_q, best, best_hull = threshold, None, None
+        cuts = _Cuts(own, facet_contacts)
+        for flat in _descending(bounds):
             c, col = divmod(int(flat), len(facet_contacts))
             if bounds[c, col] <= best_q:
                 break                          # no remaining bound can win
+            if cuts.bound(candidate_wrenches[c], col) <= best_q * (1 - SCREEN_RTOL):
+                continue                       # a facet of an earlier candidate rules it out
             trial = grasp.copy()
             trial[facet_contacts[col]] = candidates[c]
             wrenches = table[trial].reshape(-1, 6)
-            estimate = largest_ball_estimate(wrenches)  # most candidates lose: screen first
-            if estimate is not None and estimate <= best_q * (1 - SCREEN_RTOL):
+            estimate = _screen(wrenches)       # most candidates lose: screen first
+            if estimate is not None and -np.max(estimate.equations[:, -1]) <= best_q * (1 - SCREEN_RTOL):
+                cuts.add(estimate.equations, best_q)
                 continue
-            q = largest_ball(wrenches)
+            exact = hull(wrenches)
+            q = ball_radius(exact)
             if q > best_q:
-                best_q, best = q, trial
+                best_q, best, best_hull = q, trial, exact
                 if first:
                     break
+            if exact is not None:
+                cuts.add(exact.equations, best_q)
         if best is None:
             break
-        grasp, quality = best, best_q
+        grasp, quality, current = best, best_q, best_hull  # the next iteration's hull
         history.append(quality)
     return grasp, np.array(history)

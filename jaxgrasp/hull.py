@@ -49,24 +49,27 @@ def largest_ball(wrenches) -> float:
     Returns:
       The radius, or 0.0 when the origin is not strictly inside the hull.
     """
-    h = hull(np.asarray(wrenches, dtype=np.float64))
+    return ball_radius(hull(np.asarray(wrenches, dtype=np.float64)))
+
+
+def ball_radius(h) -> float:
+    """largest_ball from a grasp's hull (None: not full-dimensional, 0.0)."""
     if h is None:
         return 0.0
     q = float(-np.max(h.equations[:, -1]))
     return q if q > FC_TOL else 0.0
 
 
-def largest_ball_estimate(wrenches):
-    """largest_ball from a Qhull run without pre-merging ("Q0"), about 3x faster.
+def estimate_hull(wrenches):
+    """A Qhull run without pre-merging ("Q0"), about 3x faster than hull, or None if it fails.
 
-    Not exact (within 1e-11 relative of largest_ball on 26,000 of Algorithm 2's candidate
-    hulls), so it only screens out candidates far below a threshold. None if Qhull fails.
+    Its largest ball is not exact (within 1e-11 relative of largest_ball on 26,000 of Algorithm
+    2's candidate hulls), so it only screens out candidates far below a threshold.
     """
     try:
-        h = ConvexHull(np.asarray(wrenches, dtype=np.float64), qhull_options="Q0")
+        return ConvexHull(np.asarray(wrenches, dtype=np.float64), qhull_options="Q0")
     except (QhullError, ValueError):
         return None
-    return float(-np.max(h.equations[:, -1]))
 
 
 def cone_facets(wrenches):

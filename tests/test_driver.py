@@ -137,14 +137,16 @@ def test_optimize_passes_missing_rows_through(knight):
 
 @pytest.mark.parametrize("strategy", ["best", "first"])
 def test_frictional_screen_changes_no_path(knight, monkeypatch, strategy):
-    """The approximate-hull screen of frictional candidates only saves time: without it (every
-    candidate gets its exact hull) the optimiser takes the same swaps to the same qualities."""
+    """The approximate-hull screen of frictional candidates and the cutting planes from losing
+    candidates only save time: without them (every candidate within its first bound gets its
+    exact hull) the optimiser takes the same swaps to the same qualities."""
     from jaxgrasp import alg2_hull
 
     model = jg.ContactModel(4, mu=0.2, cone_edges=8)
     start = jg.find_fc_grasps(knight, model, restarts=3, seed=4).grasps
     screened = jg.optimize(knight, model, start, strategy=strategy, max_iter=3)
-    monkeypatch.setattr(alg2_hull, "largest_ball_estimate", lambda wrenches: None)
+    monkeypatch.setattr(alg2_hull, "_screen", lambda wrenches: None)
+    monkeypatch.setattr(alg2_hull._Cuts, "add", lambda self, equations, best_q: None)
     exact = jg.optimize(knight, model, start, strategy=strategy, max_iter=3)
     assert np.array_equal(screened.grasps, exact.grasps)
     np.testing.assert_array_equal(screened.history, exact.history)

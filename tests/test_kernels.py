@@ -1,0 +1,114 @@
+"""The hot kernels of Algorithm 2 against plain NumPy/SciPy on the knight.
+
+Frictionless: `alg2.swap_qualities` (every swap of a simplex at once) against a Qhull hull of each
+swapped simplex. Frictional: `alg2_hull.candidate_bounds` against the support-function bound
+computed directly, and against Qhull (a bound must never be below the quality), and
+`alg2_hull._descending` against NumPy's stable argsort.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxgrasp as jg
+from jaxgrasp import alg2, alg2_hull
+from jaxgrasp._tolerances import CLASSIFY_TOL
+from jaxgrasp.contact import object_wrenches
+from jaxgrasp.hull import closest_facet, hull
+from jaxgrasp.quality import simplex_facets
+from reference import ref_quality
+
+
+@pytest.fixture(scope="module")
+def knight():
+    return jg.load_object("knight")
+
+
+def test_swap_qualities_match_qhull_of_each_swap(knight):
+    """For each candidate, the kernel's quality is the best over its six swaps of F_Q's vertices,
+    each swapped simplex's quality from its own Qhull hull; at most one swap is FC, and the
+    kernel names it."""
+    model = jg.ContactModel(7)
+    w = object_wrenches(knight, model)[:, 0, :]
+    grasps = jg.find_fc_grasps(knight, model, restarts=3, seed=2).grasps
+    rng = np.random.default_rng(0)
+    checked = fc_swaps = 0
+    with jax.enable_x64(True):
+        for grasp in grasps:
+            a, b, _ = simplex_facets(jnp.asarray(w[grasp]))
+            q_idx = int(np.argmin(b / np.linalg.norm(a, axis=1)))
+            order = np.append(np.arange(6) + (np.arange(6) >= q_idx), q_idx)
+            a, b = a[order], b[order]
+            q2, vertex = jax.jit(alg2.swap_qualities)(a, b, jnp.asarray(w.T))
+            q2, vertex = np.asarray(q2), np.asarray(vertex)
+            beyond = np.flatnonzero(np.asarray(a[6]) @ w.T + float(b[6]) < -CLASSIFY_TOL)
+            sample = np.concatenate([rng.choice(beyond, 120, replace=False),
+                                     rng.choice(len(w), 40, replace=False)])
+            for p in sample:
+                per_vertex = []
+                for j in range(6):
+                    swapped = grasp[order].copy()
+                    swapped[j] = p
+                    per_vertex.append(ref_quality(w[swapped]))
+                per_vertex = np.array(per_vertex)
+                assert np.sum(per_vertex > 0) <= 1
+                expected = per_vertex.max() if p in beyond else 0.0
+                np.testing.assert_allclose(np.sqrt(q2[p]), expected, rtol=1e-9, atol=1e-12)
+                if expected > 0:
+                    assert vertex[p] == np.argmax(per_vertex)
+                    fc_swaps += 1
+                checked += 1
+    assert checked == 3 * 160 and fc_swaps > 100
+
+
+def _support_bound(own, candidate_wrenches, facet_contacts, directions):
+    """min over u of max(support of the grasp without contact j, support of the candidate)."""
+    h_own = np.max(np.einsum("nmk,uk->nmu", own, directions), axis=1)
+    rest = np.stack([np.max(np.delete(h_own, j, axis=0), axis=0) for j in facet_contacts])
+    h_c = np.max(np.einsum("cmk,uk->cmu", candidate_wrenches, directions), axis=1)
+    return np.min(np.maximum(rest[None], h_c[:, None]), axis=-1)
+
+
+@pytest.mark.parametrize("fingers,mu", [(4, 0.2), (3, 0.5)])
+def test_candidate_bounds_exact_above_threshold_and_never_below_quality(knight, fingers, mu):
+    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
+    table = object_wrenches(knight, model)
+    grasps = jg.find_fc_grasps(knight, model, restarts=2, seed=3).grasps
+    rng = np.random.default_rng(1)
+    with jax.enable_x64(True):
+        table_j = jnp.asarray(table)
+        for grasp in grasps:
+            current = hull(table[grasp].reshape(-1, 6))
+            quality = -np.max(current.equations[:, -1])
+            plane, facet_contacts = closest_facet(current, model.cone_edges)
+            beyond = np.max(table @ plane[:6] + plane[6], axis=1) > CLASSIFY_TOL
+            beyond[grasp] = False
+            candidates = np.flatnonzero(beyond)
+            directions = alg2_hull._directions(table, grasp, facet_contacts, current)
+            for threshold in (quality, 1.3 * quality):
+                bounds = alg2_hull.candidate_bounds(table_j, table[grasp], candidates,
+                                                    facet_contacts, directions, threshold)
+                full = _support_bound(table[grasp], table[candidates], facet_contacts, directions)
+                above = full > threshold
+                assert above.sum() > 10
+                np.testing.assert_allclose(bounds[above], full[above], rtol=1e-12)
+                assert np.all(bounds[~above] <= threshold)
+            # A valid bound: no candidate's quality is above it (the highest bounds, which the
+            # optimiser tries, and some at random).
+            flat = np.concatenate([np.argsort(-full, axis=None)[:30], rng.integers(0, full.size, 20)])
+            qualities = []
+            for c, col in zip(*np.unravel_index(flat, full.shape)):
+                trial = grasp.copy()
+                trial[facet_contacts[col]] = candidates[c]
+                qualities.append(ref_quality(table[trial].reshape(-1, 6)))
+                assert qualities[-1] <= max(full[c, col], 0.0) * (1 + 1e-12)
+            assert np.count_nonzero(qualities) >= 3
+
+
+@pytest.mark.parametrize("shape", [(7, 3), (400, 4), (3000, 2)])
+def test_descending_is_a_stable_argsort(shape):
+    rng = np.random.default_rng(shape[0])
+    bounds = rng.integers(0, 50, shape).astype(float) / 7  # many exact ties
+    np.testing.assert_array_equal(np.fromiter(alg2_hull._descending(bounds), int),
+                                  np.argsort(-bounds, axis=None, kind="stable"))
