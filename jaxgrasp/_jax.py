@@ -10,6 +10,7 @@ from __future__ import annotations
 import concurrent.futures
 import functools
 import os
+import threading
 import time
 
 import jax
@@ -17,6 +18,7 @@ import numpy as np
 import threadpoolctl
 
 _EXECUTABLES = {}
+_COMPILE_LOCK = threading.Lock()
 COMPILE_SECONDS = [0.0]  # total spent compiling, read by the driver to report compile time apart
 
 
@@ -66,10 +68,13 @@ def run(jitted, *args, static=()):
                                  for a in jax.tree_util.tree_leaves(args)))
     executable = _EXECUTABLES.get(key)
     if executable is None:
-        start = time.perf_counter()
-        executable = jitted.lower(*static, *args).compile()
-        COMPILE_SECONDS[0] += time.perf_counter() - start
-        _EXECUTABLES[key] = executable
+        with _COMPILE_LOCK:  # two threads meeting a new shape at once compile it once
+            executable = _EXECUTABLES.get(key)
+            if executable is None:
+                start = time.perf_counter()
+                executable = jitted.lower(*static, *args).compile()
+                COMPILE_SECONDS[0] += time.perf_counter() - start
+                _EXECUTABLES[key] = executable
     return executable(*args)
 
 
@@ -83,46 +88,46 @@ WORKERS = max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity"
 def map_chunks(kernel, rows):
     """Runs kernel(rows_chunk (CHUNK, ...), active (CHUNK,) bool) over rows (R, ...) in chunks.
 
+    The chunks are as even as they can be, and as many as a multiple of the workers, so that
+    no thread is left idle at the end (20 restarts: two chunks of 10, not 16 and 4).
+
     Returns the kernel's outputs (a pytree of arrays with a leading CHUNK axis) concatenated
     over chunks and cut to R, as NumPy arrays.
     """
     rows = np.asarray(rows)
+    per_round = CHUNK * WORKERS
+    parts = np.array_split(np.arange(len(rows)), WORKERS * -(-len(rows) // per_round))
 
-    def one(start):
-        part = rows[start:start + CHUNK]
+    def one(index):
+        part = rows[index]
         padded = np.concatenate([part, np.repeat(part[:1], CHUNK - len(part), axis=0)])
         active = np.arange(CHUNK) < len(part)
         out = kernel(jax.numpy.asarray(padded), jax.numpy.asarray(active))
         return jax.tree_util.tree_map(lambda x: np.asarray(x)[:len(part)], out)
 
-    parts = thread_map(one, range(0, len(rows), CHUNK))
-    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *parts)
+    outs = thread_map(one, [p for p in parts if len(p)])
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
 
 
 def thread_map(fn, items):
     """[fn(x) for x in items] on one thread per core, in order (JAX and, for much of its work,
-    Qhull release the GIL). The first item runs alone, so that it compiles once before any
-    thread could race to compile too; the x64 flag is per thread, so each enables it.
+    Qhull release the GIL). The x64 flag is per thread, so each enables it; `run` compiles a new
+    shape once even when two threads meet it together.
 
     While the pool runs, BLAS (NumPy's OpenBLAS) is held to one thread: it otherwise starts a
     thread per core inside each of our threads, and two threads of the frictional Algorithm 2
     then ran slower than one (W2: 1.1x the one-thread speed with BLAS threads, 1.55x without)."""
     items = list(items)
-    if not items:
-        return []
 
     def one(x):
         with jax.enable_x64(True):
             return fn(x)
 
-    out = [one(items[0])]
-    if WORKERS > 1 and len(items) > 2:
-        with threadpoolctl.threadpool_limits(limits=1, user_api="blas"), \
-                concurrent.futures.ThreadPoolExecutor(WORKERS) as pool:
-            out += list(pool.map(one, items[1:]))
-    else:
-        out += [one(x) for x in items[1:]]
-    return out
+    if WORKERS == 1 or len(items) < 2:
+        return [one(x) for x in items]
+    with threadpoolctl.threadpool_limits(limits=1, user_api="blas"), \
+            concurrent.futures.ThreadPoolExecutor(WORKERS) as pool:
+        return list(pool.map(one, items))
 
 
 def check_count(value, name, minimum=1):

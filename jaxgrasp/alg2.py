@@ -94,7 +94,7 @@ def swap_qualities(a, b, columns):
 
     bj, gj, beta_j = pick(b[:6]), pick(g[:6]), pick(beta[:6])
     # The grasp's own vertices have β_q = 0 or 1 and are never beyond F_Q, nor is the zero
-    # padding of point_blocks (β_q = b_q > 0). β_j ≈ 0 would make the new M singular.
+    # padding of pad_points (β_q = b_q > 0). β_j ≈ 0 would make the new M singular.
     fc = (beta[6] < -CLASSIFY_TOL) & (beta_j > CLASSIFY_TOL)
     num, den = bj * bj, gj                                          # the facet opposite w
     for k in range(7):
@@ -113,15 +113,14 @@ def swap_qualities(a, b, columns):
     return jnp.where(q2 > FC_TOL ** 2, q2, 0.0), vertex
 
 
-_POINT_BLOCK = 65536  # points scored at a time on large objects (at 330k points: 2x faster)
+_POINT_ALIGN = 128  # XLA's loops run 3-5x slower over an odd number of points (330,001: 44
+                   # against 9 ns a point at 330,112)
 
 
-def point_blocks(wrenches_t):
-    """(6, N) wrenches padded with zero columns to whole blocks of _POINT_BLOCK (above that)."""
-    n = wrenches_t.shape[1]
-    if n <= _POINT_BLOCK:
-        return wrenches_t
-    return np.pad(wrenches_t, ((0, 0), (0, -n % _POINT_BLOCK)))
+def pad_points(wrenches_t):
+    """(6, N) wrenches padded with zero columns to a multiple of _POINT_ALIGN. A zero wrench is
+    never beyond F_Q (β_q = b_q > 0), so the padding is never a candidate."""
+    return np.pad(wrenches_t, ((0, 0), (0, -wrenches_t.shape[1] % _POINT_ALIGN)))
 
 
 class _State(typing.NamedTuple):
@@ -133,10 +132,8 @@ class _State(typing.NamedTuple):
 
 
 def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
-    """One restart: wrenches_t (6, N) padded by point_blocks, grasp (7,) FC. Returns the final
+    """One restart: wrenches_t (6, N) padded by pad_points, grasp (7,) FC. Returns the final
     _State."""
-    size = min(wrenches_t.shape[1], _POINT_BLOCK)
-    blocks = wrenches_t.shape[1] // size
 
     def current(g):
         a, b, ok = simplex_facets(wrenches_t[:, g].T)
@@ -149,13 +146,7 @@ def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
         # F_Q's six vertices first, then q: the loops over replaceable vertices are static.
         order = jnp.append(jnp.arange(6) + (jnp.arange(6) >= q_idx), q_idx)
         a, b = a[order], b[order]
-        block_best = lambda columns: swap_qualities(a, b, columns)[0]
-        if blocks == 1:
-            best = block_best(wrenches_t)
-        else:  # windows of the points, so that the kernel's temporaries stay in the cache
-            best = jax.lax.fori_loop(0, blocks, lambda i, out: jax.lax.dynamic_update_slice(
-                out, block_best(jax.lax.dynamic_slice(wrenches_t, (0, i * size), (6, size))),
-                (i * size,)), jnp.zeros(wrenches_t.shape[1]))
+        best, _ = swap_qualities(a, b, wrenches_t)
         # The tie rule, for both strategies: the lowest point index (a point has one FC swap).
         # "first" takes the first improving swap, "best" the first within TIE_RTOL of the best
         # (squared qualities here), so that rounding differences between builds rarely matter.
@@ -216,7 +207,7 @@ def optimize(obj, model: ContactModel, grasps, strategy="best", max_iter=200) ->
     iterations = np.zeros(len(g), np.int64)
     histories = [np.zeros(1) for _ in range(len(g))]
     if len(live) and model.simplex:
-        wrenches_t = jnp.asarray(point_blocks(np.ascontiguousarray(table[:, 0, :].T)))
+        wrenches_t = jnp.asarray(pad_points(np.ascontiguousarray(table[:, 0, :].T)))
         static = (strategy == "first", int(max_iter))
         finals = _jax.map_chunks(lambda rows, active: _jax.run(
             _simplex_chunk, wrenches_t, rows, active, static=static), g[live])

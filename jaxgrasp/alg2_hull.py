@@ -49,6 +49,7 @@ def _directions(table, grasp, facet_contacts, current_hull, cache=None):
 
 _BOUND_BLOCK = 128   # candidates per step of the kernel: its (block, m, U) products stay small
 _BOUND_CALL = 512    # candidates per call: one compiled shape for any number of candidates
+_FIRST_PASS = 256    # directions of the first pass over all candidates (of about 900)
 
 
 @jax.jit
@@ -96,14 +97,14 @@ def candidate_bounds(table_j, own, candidates, facet_contacts, directions, thres
     """
     support_own = np.max(own @ directions.T, axis=1)                             # (n, U)
     rest = np.stack([np.max(np.delete(support_own, j, axis=0), axis=0) for j in facet_contacts])
-    # A bound below threshold is attained at a direction u with rest_j(u) below threshold: a
-    # first pass over only those (a quarter to a half of them) gives every such bound exactly,
-    # and the rows it leaves at or above threshold (a few percent after the first iteration)
-    # are redone over all directions.
-    low = np.min(rest, axis=0) < threshold
-    if not np.any(low):  # every bound is above threshold
+    # Any subset of the directions gives an upper bound too: a first pass over the nearest
+    # _FIRST_PASS (least min_j rest_j(u)) puts most candidates below threshold, where they can
+    # never win and their bounds are never looked at; the few rows left at or above threshold
+    # (about 15% after the first iteration) are redone over all directions, exactly.
+    if len(directions) <= _FIRST_PASS:
         return _kernel_bounds(table_j, candidates, directions, rest, len(own))
-    bounds = _kernel_bounds(table_j, candidates, directions[low], rest[:, low], len(own))
+    near = np.argsort(np.min(rest, axis=0), kind="stable")[:_FIRST_PASS]
+    bounds = _kernel_bounds(table_j, candidates, directions[near], rest[:, near], len(own))
     redo = np.flatnonzero(np.max(bounds, axis=1) >= threshold)
     if len(redo):
         bounds[redo] = _kernel_bounds(table_j, candidates[redo], directions, rest, len(own))

@@ -7,9 +7,9 @@ Workloads (full sizes; --quick shrinks the restarts and subsamples the objects, 
 that everything runs: CI uses it and asserts nothing about time):
   W1  built-in "knight" (4750 points), frictionless, 7 fingers, 1000 restarts, strategy "best".
   W2  "knight", mu 0.2, 8 cone edges, 4 fingers, --w2-restarts (100) restarts, strategies
-      "first" and "best" (about 1 s a restart: run in four chunks that print progress, after a
-      one-restart call that compiles; --w2-repeats timed runs). One reference restart of "best"
-      takes minutes (a Qhull hull for every candidate swap), so W2 runs for about ten minutes.
+      "first" and "best" (about 0.2 s a restart: a first call of the same size compiles, then
+      --w2-repeats timed runs). One reference restart of "best" takes minutes (a Qhull hull for
+      every candidate swap), so W2 runs for several minutes.
   W3  the original 62,500-face Staunton knight (not watertight: torques about the surface
       centroid), frictionless, 7 fingers, 200 restarts; and a scaling table of seconds per
       restart over N = 1.6k (box), 4.75k (knight), 16k (YCB cracker box), 62.5k (original
@@ -101,28 +101,22 @@ def subdivided_knight():
 
 
 # ---------------------------------------------------------------------------- jaxgrasp side
-def synth(obj, model, restarts, strategy, chunk=None, label=""):
-    """jg.synthesize over `restarts`, in chunks of `chunk` (first_restart=) with progress lines."""
+def synth(obj, model, restarts, strategy):
+    """jg.synthesize over `restarts` from seed 0, as the arrays the rows need."""
     import jaxgrasp as jg
-    chunk = chunk or restarts
-    parts, start = [], time.perf_counter()
-    for first in range(0, restarts, chunk):
-        parts.append(jg.synthesize(obj, model, restarts=min(chunk, restarts - first), seed=0,
-                                   strategy=strategy, first_restart=first))
-        if chunk < restarts:
-            log(f"  [{label}] {min(first + chunk, restarts)}/{restarts} restarts, "
-                f"{time.perf_counter() - start:.1f} s")
-    timing = {k: sum(p.timing[k] for p in parts) for k in parts[0].timing}
-    cat = lambda f: np.concatenate([f(p) for p in parts])
-    return dict(timing=timing, initial=cat(lambda p: p.initial), found=cat(lambda p: p.fc.found),
-                grasps=cat(lambda p: p.opt.grasps), quality=cat(lambda p: p.opt.quality),
-                iterations=cat(lambda p: p.opt.iterations))
+    res = jg.synthesize(obj, model, restarts=restarts, seed=0, strategy=strategy)
+    return dict(timing=res.timing, initial=res.initial, found=res.fc.found, grasps=res.opt.grasps,
+                quality=res.opt.quality, iterations=res.opt.iterations)
 
 
-def time_synth(obj, model, restarts, strategy, repeats, warmup_restarts=None, chunk=None, label=""):
-    """First call (compile), then `repeats` timed calls. Returns (last result, timing dict)."""
-    first = synth(obj, model, warmup_restarts or restarts, strategy, None, label)
-    runs = [synth(obj, model, restarts, strategy, chunk, label) for _ in range(max(1, repeats))]
+def time_synth(obj, model, restarts, strategy, repeats, label=""):
+    """A first call of the same size (it compiles), then `repeats` timed calls. Returns (last
+    result, timing dict)."""
+    first = synth(obj, model, restarts, strategy)
+    runs = []
+    for i in range(max(1, repeats)):
+        runs.append(synth(obj, model, restarts, strategy))
+        log(f"  [{label}] timed call {i + 1}: {runs[-1]['timing']['total_s']:.2f} s")
     t = dict(compile_s=first["timing"]["compile_s"], first_s=first["timing"]["total_s"],
              run_s=median([r["timing"]["total_s"] for r in runs]),
              alg1_s=median([r["timing"]["alg1_s"] for r in runs]),
@@ -234,8 +228,7 @@ def w2(args):
     rows = []
     for strategy in ("first", "best"):
         rows += synth_rows("W2", obj, model, restarts, strategy, args, args.ref_budget,
-                           repeats=args.w2_repeats, warmup_restarts=1,
-                           chunk=max(1, math.ceil(restarts / 4)), label=f"W2 {strategy}")
+                           repeats=args.w2_repeats, label=f"W2 {strategy}")
     return rows
 
 
@@ -249,7 +242,7 @@ def w3(args):
     obj = load(ORIGINAL_KNIGHT, 2000, args.quick)
     rows = synth_rows("W3", obj, model, 16 if args.quick else 200, "best", args, args.ref_budget)
     restarts = 64 if args.quick else 1000  # for the memory high-water: restarts are chunked
-    res = synth(obj, model, restarts, "best", None, "W3 memory")
+    res = synth(obj, model, restarts, "best")
     rows.append(dict(rows[0], phase="Alg.1+2 (memory)", restarts=restarts, run_s=res["timing"]["total_s"], calls_s=[],
                      compile_s=None, first_call_s=None, peak_rss_mib=peak_rss_mib(),
                      mean_final_q=float(res["quality"][res["found"]].mean())))

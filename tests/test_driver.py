@@ -154,16 +154,17 @@ def test_frictional_screen_changes_no_path(knight, monkeypatch, strategy):
 
 
 @pytest.mark.parametrize("strategy", ["best", "first"])
-def test_point_blocks_change_nothing(knight, monkeypatch, strategy):
-    """Large objects are scored in windows of points; with small windows on the knight the
-    optimiser takes exactly the same swaps as with the whole object at once."""
+def test_point_padding_changes_nothing(knight, monkeypatch, strategy):
+    """The points are padded with zero wrenches to a multiple of 128 (XLA's loops are faster);
+    without the padding the optimiser takes exactly the same swaps."""
     from jaxgrasp import alg2
 
     model = jg.ContactModel(7)
     start = jg.find_fc_grasps(knight, model, restarts=8, seed=1).grasps
-    whole = jg.optimize(knight, model, start, strategy=strategy)
-    monkeypatch.setattr(alg2, "_POINT_BLOCK", 1024)  # 4750 points: 5 windows, the last padded
-    blocked = jg.optimize(knight, model, start, strategy=strategy)
-    assert np.array_equal(whole.grasps, blocked.grasps)
-    np.testing.assert_array_equal(whole.history, blocked.history)
-    assert np.all(whole.iterations > 0)
+    padded = jg.optimize(knight, model, start, strategy=strategy)
+    monkeypatch.setattr(alg2, "_POINT_ALIGN", 1)  # 4750 points as they are
+    plain = jg.optimize(knight, model, start, strategy=strategy)
+    assert knight.n_points % 128 != 0
+    assert np.array_equal(padded.grasps, plain.grasps)
+    np.testing.assert_array_equal(padded.history, plain.history)
+    assert np.all(padded.iterations > 0)
