@@ -46,6 +46,16 @@ def bucket(n):
     return 1 << max(0, int(np.ceil(np.log2(max(n, 1)))))
 
 
+POINT_ALIGN = 128  # XLA's loops over points run 3-5x slower over an odd number of them (330,001
+                  # points: 44 ns a point, against 9 ns at 330,112)
+
+
+def pad_points(wrenches_t):
+    """(6, N) wrenches padded with zero columns to a multiple of POINT_ALIGN. The kernels that
+    take them keep the padding out of every result (a zero wrench is never a candidate)."""
+    return np.pad(wrenches_t, ((0, 0), (0, -wrenches_t.shape[1] % POINT_ALIGN)))
+
+
 def x64(fn):
     """Runs fn with jax_enable_x64 on."""
 

@@ -111,19 +111,26 @@ class _SimplexState(typing.NamedTuple):
     status: jax.Array      # () int
 
 
-def _simplex_search(wrenches, key, max_iter):
-    """One restart, seven frictionless fingers. wrenches: (N, 6); max_iter may be traced."""
-    n_points = wrenches.shape[0]
+def _simplex_search(wrenches, n_points, key, max_iter, active=True):
+    """One restart, seven frictionless fingers. wrenches: (N', 6), the n_points wrenches padded
+    with zero rows (XLA's loops run 3-5x slower over an odd number of points); the padding is
+    in C1, so never a candidate or a completion, and the random draws see n_points only, so it
+    changes no result. max_iter may be traced; an inactive restart (padding) does nothing."""
+    n_padded = wrenches.shape[0]
     step_key = _split(key)[1]
+
+    wrenches_t = wrenches.T                                   # points on the minor axis
 
     def classify(base):
         s = wrenches[base]                                    # rows are the six wrenches
         inv = jnp.linalg.inv(s)
         ok = jnp.max(jnp.abs(s @ inv - jnp.eye(6))) < 1e-8   # S spans R^6
-        lam = wrenches @ inv                                   # (N, 6) cone coordinates
-        in_s = jnp.zeros(n_points, bool).at[base].set(True)
-        c1 = ok & jnp.all(lam > -CLASSIFY_TOL, axis=1)
-        c2 = ok & jnp.all(lam < -CLASSIFY_TOL, axis=1) & ~in_s
+        # Cone coordinates lam = w @ inv, one (N',) row per k, unrolled so that XLA makes one
+        # loop over the points (a (N', 6) product and reductions over its rows: 4x slower).
+        lam = [sum(wrenches_t[i] * inv[i, k] for i in range(6)) for k in range(6)]
+        in_s = jnp.zeros(n_padded, bool).at[base].set(True)
+        c1 = ok & functools.reduce(jnp.logical_and, [l > -CLASSIFY_TOL for l in lam])
+        c2 = ok & functools.reduce(jnp.logical_and, [l < -CLASSIFY_TOL for l in lam]) & ~in_s
         return c1 | in_s, c2
 
     def body(state):
@@ -134,26 +141,28 @@ def _simplex_search(wrenches, key, max_iter):
         status = jnp.where(found, FOUND,
                            jnp.where(~jnp.any(candidates), EXHAUSTED,
                                      jnp.where(state.iteration >= max_iter, MAX_ITER, _RUNNING)))
-        base = jnp.where(status == _RUNNING,
-                         _replace_nearest(state.base, wrenches,
-                                          jax.random.fold_in(step_key, state.iteration), candidates),
-                         state.base)
+        # A cond, not a where: the random pick costs a uniform draw per point, and most
+        # restarts end at their first classification.
+        base = jax.lax.cond(status == _RUNNING, lambda: _replace_nearest(
+            state.base, wrenches, jax.random.fold_in(step_key, state.iteration),
+            candidates[:n_points]), lambda: state.base)
         iteration = state.iteration + (status == _RUNNING).astype(state.iteration.dtype)
         return _SimplexState(base, explored, c2, iteration, status.astype(state.status.dtype))
 
-    init = _SimplexState(_initial_set(key, n_points, 6), jnp.zeros(n_points, bool),
-                         jnp.zeros(n_points, bool), jnp.zeros((), jnp.int64), jnp.full((), _RUNNING, jnp.int64))
+    init = _SimplexState(_initial_set(key, n_points, 6), jnp.zeros(n_padded, bool),
+                         jnp.zeros(n_padded, bool), jnp.zeros((), jnp.int64),
+                         jnp.where(active, _RUNNING, MAX_ITER).astype(jnp.int64))
     final = jax.lax.while_loop(lambda s: s.status == _RUNNING, body, init)
-    return final.base, final.iteration, final.status, final.c2
+    return final.base, final.iteration, final.status, final.c2[:n_points]
 
 
-@functools.partial(jax.jit, static_argnums=(0,))
-def _simplex_chunk(max_iter, wrenches, keys, active):
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _simplex_chunk(max_iter, n_points, wrenches, keys, active):
     """Restarts one after another (lax.map): each stops as soon as it is done. Inactive rows
     (padding) stop at once."""
     def one(x):
         key, on = x
-        return _simplex_search(wrenches, key, jnp.where(on, max_iter, 0))
+        return _simplex_search(wrenches, n_points, key, max_iter, on)
     return jax.lax.map(one, (keys, active))
 
 
@@ -344,14 +353,15 @@ def find_fc_grasps(obj, model: ContactModel, restarts=64, seed=0, mode="any", ma
     if not _fc_possible_cached(obj, model, table):
         return _nothing(restarts, n, obj.n_points)
     if model.simplex:
-        wrenches = jnp.asarray(table[:, 0, :])
+        wrenches = jnp.asarray(_jax.pad_points(table[:, 0, :].T).T)
         # Each restart returns an (N,) mask of completions: blocks of restarts keep the masks
         # held at once under _MASK_BUDGET entries, whatever R and N.
         block = max(_jax.CHUNK * _jax.WORKERS, _MASK_BUDGET // obj.n_points)
         parts, completions = [], []
         for start in range(0, restarts, block):
             *part, c2 = _jax.map_chunks(
-                lambda k, on: _jax.run(_simplex_chunk, wrenches, k, on, static=(max_iter,)),
+                lambda k, on: _jax.run(_simplex_chunk, wrenches, k, on,
+                                       static=(max_iter, obj.n_points)),
                 np.asarray(keys[start:start + block]))
             parts.append(part)
             completions += [np.flatnonzero(row) for row in c2]

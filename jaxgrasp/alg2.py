@@ -94,7 +94,7 @@ def swap_qualities(a, b, columns):
 
     bj, gj, beta_j = pick(b[:6]), pick(g[:6]), pick(beta[:6])
     # The grasp's own vertices have β_q = 0 or 1 and are never beyond F_Q, nor is the zero
-    # padding of pad_points (β_q = b_q > 0). β_j ≈ 0 would make the new M singular.
+    # padding of _jax.pad_points (β_q = b_q > 0). β_j ≈ 0 would make the new M singular.
     fc = (beta[6] < -CLASSIFY_TOL) & (beta_j > CLASSIFY_TOL)
     num, den = bj * bj, gj                                          # the facet opposite w
     for k in range(7):
@@ -113,16 +113,6 @@ def swap_qualities(a, b, columns):
     return jnp.where(q2 > FC_TOL ** 2, q2, 0.0), vertex
 
 
-_POINT_ALIGN = 128  # XLA's loops run 3-5x slower over an odd number of points (330,001: 44
-                   # against 9 ns a point at 330,112)
-
-
-def pad_points(wrenches_t):
-    """(6, N) wrenches padded with zero columns to a multiple of _POINT_ALIGN. A zero wrench is
-    never beyond F_Q (β_q = b_q > 0), so the padding is never a candidate."""
-    return np.pad(wrenches_t, ((0, 0), (0, -wrenches_t.shape[1] % _POINT_ALIGN)))
-
-
 class _State(typing.NamedTuple):
     grasp: jax.Array      # (7,) int
     quality: jax.Array    # ()
@@ -132,7 +122,7 @@ class _State(typing.NamedTuple):
 
 
 def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
-    """One restart: wrenches_t (6, N) padded by pad_points, grasp (7,) FC. Returns the final
+    """One restart: wrenches_t (6, N) padded by _jax.pad_points, grasp (7,) FC. Returns the final
     _State."""
 
     def current(g):
@@ -207,7 +197,7 @@ def optimize(obj, model: ContactModel, grasps, strategy="best", max_iter=200) ->
     iterations = np.zeros(len(g), np.int64)
     histories = [np.zeros(1) for _ in range(len(g))]
     if len(live) and model.simplex:
-        wrenches_t = jnp.asarray(pad_points(np.ascontiguousarray(table[:, 0, :].T)))
+        wrenches_t = jnp.asarray(_jax.pad_points(np.ascontiguousarray(table[:, 0, :].T)))
         static = (strategy == "first", int(max_iter))
         finals = _jax.map_chunks(lambda rows, active: _jax.run(
             _simplex_chunk, wrenches_t, rows, active, static=static), g[live])

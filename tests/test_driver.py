@@ -156,15 +156,16 @@ def test_frictional_screen_changes_no_path(knight, monkeypatch, strategy):
 @pytest.mark.parametrize("strategy", ["best", "first"])
 def test_point_padding_changes_nothing(knight, monkeypatch, strategy):
     """The points are padded with zero wrenches to a multiple of 128 (XLA's loops are faster);
-    without the padding the optimiser takes exactly the same swaps."""
-    from jaxgrasp import alg2
-
+    without the padding Algorithm 1 finds the same grasps and Algorithm 2 takes the same swaps."""
     model = jg.ContactModel(7)
-    start = jg.find_fc_grasps(knight, model, restarts=8, seed=1).grasps
-    padded = jg.optimize(knight, model, start, strategy=strategy)
-    monkeypatch.setattr(alg2, "_POINT_ALIGN", 1)  # 4750 points as they are
-    plain = jg.optimize(knight, model, start, strategy=strategy)
+    fc_padded = jg.find_fc_grasps(knight, model, restarts=8, seed=1)
+    padded = jg.optimize(knight, model, fc_padded.grasps, strategy=strategy)
+    monkeypatch.setattr(_jax, "POINT_ALIGN", 1)  # 4750 points as they are
+    fc_plain = jg.find_fc_grasps(knight, model, restarts=8, seed=1)
+    plain = jg.optimize(knight, model, fc_padded.grasps, strategy=strategy)
     assert knight.n_points % 128 != 0
+    for i in range(8):
+        _same_fc(fc_padded, i, fc_plain, i)
     assert np.array_equal(padded.grasps, plain.grasps)
     np.testing.assert_array_equal(padded.history, plain.history)
     assert np.all(padded.iterations > 0)
