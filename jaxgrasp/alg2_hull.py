@@ -3,9 +3,11 @@
 A candidate (replace contact j of F_Q by point c) changes m wrenches at once, so its hull must
 be recomputed. A cheap bound prunes most of them: the largest ball of CH(W) fits under every
 supporting hyperplane, so Q(W) <= h_W(u) = max_{w in W} u·w for any unit u. With each point's
-support on a few hundred directions computed in a jitted kernel, a candidate's bound is
+support on about 900 directions computed in a jitted kernel, a candidate's bound is
 min_u max(h_rest_j(u), h_c(u)). Candidates are tried in order of their bound, and Qhull runs only
-while a bound can still beat the best exact quality found.
+while a bound can still beat the best exact quality found. The facets of each losing candidate
+near the origin tighten the bounds of the next ones (cutting planes), and an unmerged Qhull run
+screens a candidate before its exact hull; neither changes which swap is taken.
 """
 
 from __future__ import annotations
