@@ -49,6 +49,13 @@ def _directions(table, grasp, facet_contacts, current_hull, cache=None):
     return normals[np.sort(first)]
 
 
+def _rest_support(own, directions, facet_contacts):
+    """(J, U) rest_j(u): the support of the grasp's (n, m, 6) wrenches without contact
+    facet_contacts[j], on (U, 6) directions."""
+    support = np.max(own @ directions.T, axis=1)                                  # (n, U)
+    return np.stack([np.max(np.delete(support, j, axis=0), axis=0) for j in facet_contacts])
+
+
 _BOUND_BLOCK = 128   # candidates per step of the kernel: its (block, m, U) products stay small
 _BOUND_CALL = 512    # candidates per call: one compiled shape for any number of candidates
 _FIRST_PASS = 256    # directions of the first pass over all candidates (of about 900)
@@ -97,8 +104,7 @@ def candidate_bounds(table_j, own, candidates, facet_contacts, directions, thres
       candidates[c]: min over all directions where that is above threshold, else some value
       below threshold (such a candidate can never win, and the caller never looks at it).
     """
-    support_own = np.max(own @ directions.T, axis=1)                             # (n, U)
-    rest = np.stack([np.max(np.delete(support_own, j, axis=0), axis=0) for j in facet_contacts])
+    rest = _rest_support(own, directions, facet_contacts)
     # Any subset of the directions gives an upper bound too: a first pass over the nearest
     # _FIRST_PASS (least min_j rest_j(u)) puts most candidates below threshold, where they can
     # never win and their bounds are never looked at; the few rows left at or above threshold
@@ -124,8 +130,7 @@ class _Cuts:
     """
 
     def __init__(self, own, facet_contacts):
-        self.own = own.reshape(-1, 6)                                  # (n m, 6)
-        self.m = own.shape[1]
+        self.own = own                                                 # (n, m, 6)
         self.facet_contacts = facet_contacts
         self.directions = np.zeros((0, 6))
         self.rest = np.zeros((len(facet_contacts), 0))                 # (J, K)
@@ -135,10 +140,9 @@ class _Cuts:
         if len(near) == 0:
             return
         near = near[:, :6]                                             # (K, 6)
-        own = np.max((self.own @ near.T).reshape(-1, self.m, len(near)), axis=1)  # (n, K)
-        rest = np.stack([np.max(np.delete(own, j, axis=0), axis=0) for j in self.facet_contacts])
         self.directions = np.concatenate([self.directions, near])
-        self.rest = np.concatenate([self.rest, rest], axis=1)
+        self.rest = np.concatenate(
+            [self.rest, _rest_support(self.own, near, self.facet_contacts)], axis=1)
 
     def bound(self, wrenches, col):
         """The cut bound on replacing contact facet_contacts[col] by a point's (m, 6) wrenches."""
@@ -177,7 +181,7 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
     Returns:
       (grasp (n,), history (k+1,) of qualities).
     """
-    n_points, m, _ = table.shape
+    m = table.shape[1]
     table_j = jnp.asarray(table) if table_j is None else table_j
     grasp = np.array(grasp)
     current = hull(table[grasp].reshape(-1, 6))
