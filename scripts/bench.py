@@ -55,8 +55,7 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
-MESHES = next((p for p in (os.path.join(HERE, "..", "..", "shared", "meshes"), "/work/shared/meshes")
-               if os.path.isdir(p)), "/work/shared/meshes")
+MESHES = os.path.join(HERE, "..", "data", "meshes")  # the repository's meshes (data/README.md)
 ORIGINAL_KNIGHT = os.path.join(MESHES, "knight", "staunton_knight_original.stl")
 CRACKER_BOX = os.path.join(MESHES, "ycb", "003_cracker_box", "textured.obj")
 WORKLOADS = ("W1", "W2", "W3", "W4")
@@ -148,7 +147,7 @@ def reference_alg2(obj, model, res, strategy, budget, label):
     import jaxgrasp as jg
     if budget <= 0:
         return {}
-    table = ref.wrench_table(obj.points, jg.cone_edges(obj, model), obj.center, obj.torque_scale)
+    table = ref.wrench_table(obj.points, jg.force_directions(obj, model), obj.center, obj.torque_scale)
     alive = np.flatnonzero(res["found"])
     compare = strategy == "best"
     times, agree, same_sets, ties, chain_bad, peak = [], 0, 0, 0, 0, None
@@ -305,7 +304,7 @@ def w4(args):
     for row, model, grasps, q in rows:  # the references, after every jaxgrasp timing (RSS)
         if args.ref_budget <= 0:
             continue
-        table = ref.wrench_table(obj.points, jg.cone_edges(obj, model), obj.center, obj.torque_scale)
+        table = ref.wrench_table(obj.points, jg.force_directions(obj, model), obj.center, obj.torque_scale)
         done, spent, peak, qs = 0, 0.0, None, []
         while done < len(grasps) and spent < args.ref_budget / 2:
             if peak is None:

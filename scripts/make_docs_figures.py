@@ -22,7 +22,7 @@ DOCS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "docs")
 
 
 def jaxgrasp(*args):
-    subprocess.run([sys.executable, "-m", "jaxgrasp.cli", *args], check=True)
+    subprocess.run([sys.executable, "-m", "jaxgrasp", *args], check=True)
 
 
 def main():

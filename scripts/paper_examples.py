@@ -5,14 +5,12 @@
 Per example: mean initial and final quality, mean improvement factor (mean of Q_F / Q_I per
 restart, as the paper), mean iterations of both algorithms, mean Algorithm 1 completions, and
 the wall time per restart after compilation. The paper's meshes and torque scale are not
-published, so qualities compare in magnitude only (../shared/ALGORITHMS.md).
+published, so qualities compare in magnitude only.
 """
 
 import argparse
 import os
 import time
-
-import numpy as np
 
 import jaxgrasp as jg
 
@@ -34,13 +32,7 @@ def run(name, fingers, mu, cone_edges, restarts, seed, out):
     res = jg.synthesize(obj, model, restarts=restarts, seed=seed)
     if out:
         res.save(os.path.join(out, f"{name}_{fingers}f_mu{mu:g}.json"))
-    f = res.fc.found
-    q0, q1 = res.opt.initial_quality[f], res.opt.quality[f]
-    t = res.timing
-    return dict(found=f"{f.sum()}/{len(f)}", q0=q0.mean(), q1=q1.mean(), factor=np.mean(q1 / q0),
-                it1=res.fc.iterations[f].mean(), it2=res.opt.iterations[f].mean(),
-                fc=np.mean([len(c) for c, ok in zip(res.fc.completions, f) if ok]),
-                per_restart=(t["alg1_s"] + t["alg2_s"]) / len(f), compile=t["compile_s"])
+    return res.statistics()
 
 
 def main():
@@ -62,10 +54,10 @@ def main():
             rows.append(f"| {label} | paper (Matlab, 50 runs) | — | {paper['q0']:.3g} → {paper['q1']:.3g} "
                         f"| {paper['factor']:.3g} | {paper['it1']} | {paper['fc']} | {paper['it2']} "
                         f"| {paper['time']} |")
-        rows.append(f"| {label} | jaxgrasp ({args.restarts} restarts) | {r['found']} "
-                    f"| {r['q0']:.3g} → {r['q1']:.3g} | {r['factor']:.3g} | {r['it1']:.2f} "
-                    f"| {r['fc']:.1f} | {r['it2']:.1f} | {1e3 * r['per_restart']:.1f} ms "
-                    f"(compile {r['compile']:.1f} s) |")
+        rows.append(f"| {label} | jaxgrasp ({args.restarts} restarts) | {r.found}/{r.restarts} "
+                    f"| {r.q_initial_mean:.3g} → {r.q_final_mean:.3g} | {r.factor_mean:.3g} "
+                    f"| {r.alg1_iterations:.2f} | {r.fc_grasps:.1f} | {r.alg2_iterations:.1f} "
+                    f"| {1e3 * r.seconds_per_restart:.1f} ms (compile {r.compile_s:.1f} s) |")
     print("\n".join(rows))
 
 

@@ -15,9 +15,8 @@ import numpy as np
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, QhullError
 
-KNIGHT_STL = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "knight" / "knight_4750.stl"
-if not KNIGHT_STL.exists():  # the checkout may sit elsewhere; /work/shared is the canonical place
-    KNIGHT_STL = Path("/work/shared/meshes/knight/knight_4750.stl")
+# The knight file itself, read from the repository (not through the library).
+KNIGHT_STL = Path(__file__).resolve().parents[1] / "jaxgrasp" / "data" / "knight_4750.stl"
 
 RANK_RTOL = 1e-10  # singular values below RANK_RTOL * s_max count as zero
 INSIDE_ATOL = 1e-12  # the origin is strictly inside when every facet is farther than this

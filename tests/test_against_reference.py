@@ -33,7 +33,7 @@ def table(obj, model):
     """(N, m, 6) reference wrenches of every point of obj, with jaxgrasp's cone edges (whose
     convention is checked by test_cone_edges)."""
     N = len(obj.points)
-    E = np.asarray(jg.cone_edges(obj, model, np.arange(N)))
+    E = np.asarray(jg.force_directions(obj, model, np.arange(N)))
     return ref_wrenches(obj.points, E, obj.center, obj.torque_scale).reshape(N, E.shape[1], 6)
 
 
@@ -72,11 +72,6 @@ def check_optimize_result(tab, model, opt, initial, max_iter):
 
 # ------------------------------------------------------------------------------------------ objects
 @pytest.fixture(scope="module")
-def knight():
-    return jg.load_object("knight")
-
-
-@pytest.fixture(scope="module")
 def ellipsoid():
     return jg.GraspObject.from_points(*ellipsoid_object(150, seed=0))
 
@@ -114,7 +109,7 @@ def test_knight_conventions(knight):
 def test_cone_edges(knight, mu, m):
     model = jg.ContactModel(fingers=7 if mu == 0 else 4, mu=mu, cone_edges=m)
     idx = np.random.default_rng(0).choice(len(knight.points), 60, replace=False)
-    E = np.asarray(jg.cone_edges(knight, model, idx))
+    E = np.asarray(jg.force_directions(knight, model, idx))
     assert E.shape == (60, 1 if mu == 0 else m, 3)
     assert ref_cone_edges_ok(knight.normals[idx], E, mu)
 
@@ -129,7 +124,7 @@ def test_wrenches_quality_fc_on_random_grasps(knight, params):
     fc = np.asarray(jg.is_force_closure(knight, model, G))
     assert q.shape == fc.shape == (40,)
     for g, qg, fcg in zip(G, q, fc):
-        W = ref_wrenches(knight.points[g], jg.cone_edges(knight, model, g), knight.center,
+        W = ref_wrenches(knight.points[g], jg.force_directions(knight, model, g), knight.center,
                          knight.torque_scale)
         np.testing.assert_allclose(jg.grasp_wrenches(knight, model, g), W, rtol=0, atol=1e-12)
         qr = ref_quality(W)
@@ -273,9 +268,12 @@ def test_alg1_three_frictional_fingers(ellipsoid):
                     assert not any(ref_force_closure_lp(np.vstack([S_w, tab[c, [i, j]]]))
                                    for i, j in pairs), f"{r}: point {c} completes S but is not in C2"
     fa, fl = res["any"], res["all"]
+    compared = 0
     for r in np.flatnonzero(fa.found & fl.found):
         if set(fa.bases[r].tolist()) == set(fl.bases[r].tolist()):
             assert set(fl.completions[r].tolist()) <= set(fa.completions[r].tolist())
+            compared += 1
+    assert compared >= 1  # the modes' bases coincided somewhere, so the subset was checked
 
 
 # ------------------------------------------------------------- 4/5: Algorithm 2, local optimality

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import jaxgrasp as jg
+from jaxgrasp._src.results import completion_grasps
 
 
 def sphere_cloud(n=400, seed=0):
@@ -99,19 +100,21 @@ def test_modes_on_two_finger_bases():
     any_ = jg.find_fc_grasps(obj, model, restarts=3, seed=0, mode="any")
     all_ = jg.find_fc_grasps(obj, model, restarts=3, seed=0, mode="all")
     assert any_.found.all()
+    compared = 0
     for r in range(3):
         if np.array_equal(any_.bases[r], all_.bases[r]):
             assert set(all_.completions[r]) <= set(any_.completions[r])
-        g = np.column_stack([np.repeat(any_.bases[r][None], len(any_.completions[r]), 0),
-                             any_.completions[r]])
+            compared += 1
+        g = completion_grasps(any_.bases[r], any_.completions[r])
         assert jg.is_force_closure(obj, model, g).all()
+    assert compared >= 1  # the modes' bases coincided somewhere, so the subset was checked
 
 
 def test_two_antipodal_frictional_contacts_span_all_of_their_hyperplane():
     """Two opposite contacts with friction: the origin is inside the hull of S within H0, so
     cone(S) has no facets and every contact with wrenches on both sides of H0 completes S."""
-    from jaxgrasp import alg1, hull
-    from jaxgrasp.contact import object_wrenches
+    from jaxgrasp._src import alg1, hull
+    from jaxgrasp._src.contact import object_wrenches
     from reference import ref_force_closure_lp
 
     obj, model = jg.load_object("box"), jg.ContactModel(3, mu=0.5, cone_edges=8)
@@ -138,7 +141,7 @@ def test_initial_sets_are_uniform_and_distinct():
     """Restart i's first S: distinct contacts, every ordered choice equally likely (chi-square)."""
     from scipy.stats import chisquare
 
-    from jaxgrasp import alg1
+    from jaxgrasp._src import alg1
 
     with jax.enable_x64(True):
         keys = jax.random.split(jax.random.PRNGKey(1), 60_000)

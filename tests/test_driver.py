@@ -7,12 +7,7 @@ import numpy as np
 import pytest
 
 import jaxgrasp as jg
-from jaxgrasp import _jax
-
-
-@pytest.fixture(scope="module")
-def knight():
-    return jg.load_object("knight")
+from jaxgrasp._src.results import completion_grasps
 
 
 def _same_fc(a, i, b, j):
@@ -53,19 +48,16 @@ def test_seeds_differ(knight):
 def test_new_seed_does_not_recompile(knight, caplog):
     model = jg.ContactModel(7)
     jg.synthesize(knight, model, restarts=8, seed=0)
-    executables = len(_jax._EXECUTABLES)
-    seconds = _jax.COMPILE_SECONDS[0]
     import jax
     jax.config.update("jax_log_compiles", True)
     try:
         with caplog.at_level(logging.DEBUG):
-            jg.synthesize(knight, model, restarts=8, seed=123)
+            again = jg.synthesize(knight, model, restarts=8, seed=123)
     finally:
         jax.config.update("jax_log_compiles", False)
     compiles = [r for r in caplog.records if "Compiling" in r.getMessage()]
     assert compiles == []
-    assert len(_jax._EXECUTABLES) == executables
-    assert _jax.COMPILE_SECONDS[0] == seconds
+    assert again.timing["compile_s"] == 0.0
 
 
 @pytest.mark.parametrize("fingers,mu", [(7, 0.0), (8, 0.0), (10, 0.0), (3, 0.5), (4, 0.2), (5, 0.2)])
@@ -82,8 +74,7 @@ def test_initial_best_starts_from_the_best_completion(knight):
     model = jg.ContactModel(7)
     res = jg.synthesize(knight, model, restarts=4, seed=3, initial="best")
     for r in range(4):
-        options = np.column_stack([np.repeat(res.fc.bases[r][None], len(res.fc.completions[r]), 0),
-                                   res.fc.completions[r]])
+        options = completion_grasps(res.fc.bases[r], res.fc.completions[r])
         assert res.opt.initial_quality[r] == pytest.approx(jg.quality(knight, model, options).max(), rel=1e-12)
 
 
@@ -140,7 +131,7 @@ def test_frictional_screen_changes_no_path(knight, monkeypatch, strategy):
     """The approximate-hull screen of frictional candidates and the cutting planes from losing
     candidates only save time: without them (every candidate within its first bound gets its
     exact hull) the optimiser takes the same swaps to the same qualities."""
-    from jaxgrasp import alg2_hull
+    from jaxgrasp._src import alg2_hull
 
     model = jg.ContactModel(4, mu=0.2, cone_edges=8)
     start = jg.find_fc_grasps(knight, model, restarts=3, seed=4).grasps
@@ -160,7 +151,9 @@ def test_point_padding_changes_nothing(knight, monkeypatch, strategy):
     model = jg.ContactModel(7)
     fc_padded = jg.find_fc_grasps(knight, model, restarts=8, seed=1)
     padded = jg.optimize(knight, model, fc_padded.grasps, strategy=strategy)
-    monkeypatch.setattr(_jax, "POINT_ALIGN", 1)  # 4750 points as they are
+    from jaxgrasp._src import sizes
+
+    monkeypatch.setattr(sizes, "POINT_ALIGN", 1)  # 4750 points as they are
     fc_plain = jg.find_fc_grasps(knight, model, restarts=8, seed=1)
     plain = jg.optimize(knight, model, fc_padded.grasps, strategy=strategy)
     assert knight.n_points % 128 != 0

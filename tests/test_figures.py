@@ -9,16 +9,11 @@ import numpy as np
 import pytest
 
 import jaxgrasp as jg
-from jaxgrasp import figures   # imports matplotlib only when a figure is drawn
+from jaxgrasp._src import plots, render  # import matplotlib only when a figure is drawn
 
 pytest.importorskip("matplotlib")
 
 FIGURES = ("initial_vs_final", "quality_vs_iteration", "improvement_factor")
-
-
-@pytest.fixture(scope="module")
-def knight():
-    return jg.load_object("knight")
 
 
 @pytest.fixture(scope="module")
@@ -95,27 +90,27 @@ def _check_figures(paths, out):
 
 def test_plot_results_of_a_result_file(results, tmp_path):
     out = tmp_path / "figs"
-    _check_figures(figures.plot_results(results[0], out), out)
+    _check_figures(jg.plot_results(results[0], out), out)
 
 
 def test_plot_results_of_a_sweep(sweep_dir, tmp_path):
     out = tmp_path / "figs"
-    _check_figures(figures.plot_results(sweep_dir, out), out)
+    _check_figures(jg.plot_results(sweep_dir, out), out)
 
 
 def test_sweep_groups_and_histories(sweep_dir, results):
-    table, histories = figures._load_source(str(sweep_dir))
+    table, histories = plots._load_source(str(sweep_dir))
     assert len(table["cell"]) == 6
     assert {k[1:4] for k in histories} == {(7, 0.0, 8), (4, 0.2, 8)}   # fingers, mu, cone edges
     doc = json.loads(results[0].read_text())
     assert histories[("knight", 7, 0.0, 8, "best")] == [r["alg2"]["history"] for r in doc["runs"]
                                                          if r["found"]]
-    labels = {figures._label(k, ["fingers", "mu", "cone_edges"]) for k in histories}
+    labels = {plots._label(k, ["fingers", "mu", "cone_edges"]) for k in histories}
     assert labels == {"7 fingers, frictionless", "4 fingers, μ = 0.2, m = 8"}
 
 
 def test_result_file_as_one_cell_table(results):
-    table, histories = figures._load_source(str(results[1]))
+    table, histories = plots._load_source(str(results[1]))
     doc = json.loads(results[1].read_text())
     assert set(table["strategy"]) == {"-"} and set(table["object"]) == {"knight"}
     assert table["q_final"] == [r["final"]["quality"] for r in doc["runs"]]
@@ -128,27 +123,27 @@ def test_show_grasp(results, knight, tmp_path, kind):
     mesh = knight.mesh if kind == "mesh" else None
     restart = json.loads(path.read_text())["runs"][-1]["restart"]
     out = tmp_path / f"{kind}.png"
-    assert figures.show_grasp(path, restart, out, object_mesh=mesh) == str(out)
+    assert jg.show_grasp(path, restart, out, object_mesh=mesh) == str(out)
     _check_png(out, min_kb=30)
 
 
 def test_show_grasp_svg_and_mesh_path(results, tmp_path):
     out = tmp_path / "grasp.svg"
-    figures.show_grasp(results[1], 0, out,
+    jg.show_grasp(results[1], 0, out,
                        object_mesh=pathlib.Path(jg.__file__).parent / "data" / "knight_4750.stl")
     _check_svg(out)
 
 
 def test_view_faces_the_contacts():
     outward = np.array([[0.0, 1.0, 0.0], [0.2, 0.9, 0.1], [-0.1, 0.8, 0.3]])
-    elev, azim = figures._best_view(outward, np.random.default_rng(0).normal(size=(50, 3)))
-    assert np.all(outward @ figures._camera(elev, azim)[0] > 0)
+    elev, azim = render._best_view(outward, np.random.default_rng(0).normal(size=(50, 3)))
+    assert np.all(outward @ render._camera(elev, azim)[0] > 0)
 
 
 def test_object_names():
-    assert figures._object_name("knight") == "knight"
-    assert figures._object_name("/m/knight_4750.stl") == "knight_4750"
-    assert figures._object_name("/m/ycb/011_banana/textured.obj") == "011_banana"
+    assert plots.object_name("knight") == "knight"
+    assert plots.object_name("/m/knight_4750.stl") == "knight_4750"
+    assert plots.object_name("/m/ycb/011_banana/textured.obj") == "011_banana"
 
 
 def _broken(tmp_path, results, edit):
@@ -188,24 +183,24 @@ def test_show_grasp_bad_input(results, tmp_path, case, message):
     elif case == "no runs":
         path = _broken(tmp_path, results, lambda d: d.update(runs=[]))
     with pytest.raises(jg.InputError, match=message) as err:
-        figures.show_grasp(path, restart, out)
+        jg.show_grasp(path, restart, out)
     assert "\n" not in str(err.value)
     assert not out.exists()
 
 
 def test_plot_results_bad_input(results, tmp_path):
     with pytest.raises(jg.InputError, match="cannot read"):
-        figures.plot_results(tmp_path / "nothing.json", tmp_path / "out")
+        jg.plot_results(tmp_path / "nothing.json", tmp_path / "out")
     (tmp_path / "empty_sweep").mkdir()
     with pytest.raises(jg.InputError, match="restarts.parquet"):
-        figures.plot_results(tmp_path / "empty_sweep", tmp_path / "out")
+        jg.plot_results(tmp_path / "empty_sweep", tmp_path / "out")
     with pytest.raises(jg.InputError, match="not a jaxgrasp.result/1"):
-        figures.plot_results(_broken(tmp_path, results, lambda d: d.pop("schema")), tmp_path / "o")
+        jg.plot_results(_broken(tmp_path, results, lambda d: d.pop("schema")), tmp_path / "o")
 
 
 def test_without_matplotlib(results, tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "matplotlib.backends.backend_agg", None)
     with pytest.raises(jg.InputError, match=r"pip install 'jaxgrasp\[plot\]'"):
-        figures.plot_results(results[0], tmp_path / "figs")
+        jg.plot_results(results[0], tmp_path / "figs")
     with pytest.raises(jg.InputError, match="matplotlib"):
-        figures.show_grasp(results[0], 0, tmp_path / "g.png")
+        jg.show_grasp(results[0], 0, tmp_path / "g.png")

@@ -9,13 +9,9 @@ import pytest
 import trimesh
 
 import jaxgrasp as jg
+from conftest import YCB
+from reference import KNIGHT_STL
 
-MESHES = "../shared/meshes"
-
-
-@pytest.fixture(scope="module")
-def knight():
-    return jg.load_object("knight")
 
 
 def _bad_files(tmp_path):
@@ -101,7 +97,7 @@ def test_too_few_points():
 
 
 def test_non_watertight_mesh_states_its_centre():
-    path = f"{MESHES}/ycb/025_mug/textured.obj"
+    path = YCB["025_mug"]
     with pytest.warns(jg.CentreWarning, match="surface centroid"):
         obj = jg.load_object(path)
     assert obj.center_kind == "surface centroid"
@@ -118,7 +114,7 @@ def test_non_watertight_mesh_states_its_centre():
 
 
 def test_watertight_scan_uses_centre_of_mass():
-    obj = jg.load_object(f"{MESHES}/ycb/011_banana/textured.obj")
+    obj = jg.load_object(YCB["011_banana"])
     assert obj.center_kind == "center of mass"
 
 
@@ -131,7 +127,7 @@ def test_builtin_objects():
     assert np.all(np.abs(inside) < np.array([95, 65, 25]))
     knight = jg.load_object("knight")
     assert knight.n_points == 4750 and knight.center_kind == "center of mass"
-    mesh = trimesh.load(f"{MESHES}/knight/knight_4750.stl")
+    mesh = trimesh.load(KNIGHT_STL)
     assert np.allclose(knight.center, mesh.center_mass)
     assert knight.torque_scale == pytest.approx(np.linalg.norm(knight.points - knight.center, axis=1).max())
     assert np.allclose(np.linalg.norm(knight.normals, axis=1), 1)
@@ -140,7 +136,7 @@ def test_builtin_objects():
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "jaxgrasp.cli", *args], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "jaxgrasp", *args], capture_output=True, text=True)
 
 
 @pytest.mark.parametrize("args", [

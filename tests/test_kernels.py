@@ -12,17 +12,12 @@ import numpy as np
 import pytest
 
 import jaxgrasp as jg
-from jaxgrasp import alg2, alg2_hull
-from jaxgrasp._tolerances import CLASSIFY_TOL
-from jaxgrasp.contact import object_wrenches
-from jaxgrasp.hull import closest_facet, hull
-from jaxgrasp.quality import simplex_facets
+from jaxgrasp._src import alg2, alg2_hull
+from jaxgrasp._src.tolerances import CLASSIFY_TOL
+from jaxgrasp._src.contact import object_wrenches
+from jaxgrasp._src.hull import closest_facet, hull
+from jaxgrasp._src.quality import simplex_facets
 from reference import ref_quality
-
-
-@pytest.fixture(scope="module")
-def knight():
-    return jg.load_object("knight")
 
 
 def test_swap_qualities_match_qhull_of_each_swap(knight):

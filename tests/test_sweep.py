@@ -10,7 +10,7 @@ import pytest
 pq = pytest.importorskip("pyarrow.parquet")
 
 import jaxgrasp as jg  # noqa: E402
-from jaxgrasp import sweep as sw  # noqa: E402
+from jaxgrasp._src.results import COLUMNS  # noqa: E402
 
 
 def _rows(table):
@@ -19,21 +19,21 @@ def _rows(table):
 
 
 def _cli(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "jaxgrasp.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "jaxgrasp", *args], capture_output=True,
                           text=True, **kw)
 
 
 @pytest.fixture(scope="module")
 def local_table(tmp_path_factory):
     out = tmp_path_factory.mktemp("local")
-    cells = sw.grid(["box", "knight"], ["7:0"], ["best", "first"], "0:2", 3)
-    return cells, sw.sweep(cells, str(out), progress=False), out
+    cells = jg.sweep_grid(["box", "knight"], ["7:0"], ["best", "first"], "0:2", 3)
+    return cells, jg.sweep(cells, str(out), progress=False), out
 
 
 def test_table_matches_synthesize(local_table):
     cells, table, out = local_table
     assert table.num_rows == len(cells) * 3 == 24
-    assert table.column_names == list(sw.COLUMNS)
+    assert table.column_names == list(COLUMNS)
     rows = table.to_pylist()
     assert [(r["object"], r["strategy"], r["seed"], r["restart"]) for r in rows[:6]] == [
         ("box", "best", 0, 0), ("box", "best", 0, 1), ("box", "best", 0, 2),
@@ -51,7 +51,7 @@ def test_toml_gives_the_same_cells(tmp_path):
     conf = tmp_path / "sweep.toml"
     conf.write_text('objects = ["box", "knight"]\nmodel = ["7:0"]\nstrategy = ["best", "first"]\n'
                     'seeds = "0:2"\nrestarts = 3\n')
-    assert sw.load_config(str(conf)) == sw.grid(["box", "knight"], ["7:0"], ["best", "first"], "0:2", 3)
+    assert jg.read_sweep_config(str(conf)) == jg.sweep_grid(["box", "knight"], ["7:0"], ["best", "first"], "0:2", 3)
 
 
 def test_resume_after_sigkill(tmp_path, local_table):
@@ -59,7 +59,7 @@ def test_resume_after_sigkill(tmp_path, local_table):
     out = tmp_path / "killed"
     args = ["sweep", "--objects", "box,knight", "--model", "7:0", "--strategy", "best,first",
             "--seeds", "0:2", "--restarts", "3", "--out", str(out), "--no-progress"]
-    proc = subprocess.Popen([sys.executable, "-m", "jaxgrasp.cli", *args],
+    proc = subprocess.Popen([sys.executable, "-m", "jaxgrasp", *args],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     cells = out / "cells"
     deadline = time.monotonic() + 300
@@ -83,7 +83,7 @@ def test_resume_after_sigkill(tmp_path, local_table):
 def test_dask_local_cluster_gives_the_same_table(tmp_path, local_table):
     pytest.importorskip("dask.distributed")
     cells, reference, _ = local_table
-    table = sw.sweep(cells, str(tmp_path), executor="dask", workers=2, progress=False)
+    table = jg.sweep(cells, str(tmp_path), executor="dask", workers=2, progress=False)
     assert _rows(table) == _rows(reference)
 
 
@@ -108,4 +108,4 @@ def test_unknown_toml_key(tmp_path):
     conf = tmp_path / "s.toml"
     conf.write_text('objects = ["knight"]\nfingers = 7\n')
     with pytest.raises(jg.InputError, match="unknown keys"):
-        sw.load_config(str(conf))
+        jg.read_sweep_config(str(conf))

@@ -22,17 +22,21 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import linprog
 
-from jaxgrasp import _jax
-from jaxgrasp._tolerances import CLASSIFY_TOL
-from jaxgrasp.contact import ContactModel, object_wrenches
-from jaxgrasp.errors import InputError
-from jaxgrasp.hull import cone_facets, spans_r6
+from jaxgrasp._src import batching, compilation
+from jaxgrasp._src.checks import check_choice, check_count
+from jaxgrasp._src.contact import ContactModel, object_wrenches
+from jaxgrasp._src.errors import InputError
+from jaxgrasp._src.hull import cone_facets, spans_r6
+from jaxgrasp._src.objects import GraspObject
+from jaxgrasp._src.sizes import CLASSIFY_BLOCK, MASK_BUDGET, RESTART_CHUNK, bucket, pad_points
+from jaxgrasp._src.tolerances import CLASSIFY_TOL
 
 # Status codes, one per restart (inside jit a restart reports, it does not raise).
 FOUND, EXHAUSTED, MAX_ITER, NO_FC_POSSIBLE = 0, 1, 2, 3
 STATUS_NAMES = {FOUND: "found", EXHAUSTED: "exhausted", MAX_ITER: "max_iter",
                 NO_FC_POSSIBLE: "no_fc_possible"}
 _RUNNING = -1
+MODES = ("any", "all")
 
 
 class FCResult(typing.NamedTuple):
@@ -64,7 +68,7 @@ def _fold(seed, indices):
 
 def restart_keys(seed, first, count):
     """(count, 2) keys of restarts first .. first+count-1: each depends on (seed, index) only."""
-    return _jax.run(_fold, jnp.asarray(seed, jnp.uint32), jnp.arange(first, first + count))
+    return compilation.run(_fold, jnp.asarray(seed, jnp.uint32), jnp.arange(first, first + count))
 
 
 def _split(key):
@@ -79,7 +83,7 @@ def _initial_set(key, n_points, size):
 
     Draw i is uniform over the n_points - i unused indices: a uniform r in [0, n_points - i)
     steps past each earlier pick at or below it, in increasing order. jax.random.choice without
-    replacement shuffles all n_points instead (1.7 ms at 4750 points, more than a restart)."""
+    replacement shuffles all n_points instead, which costs more than a whole restart."""
     draws = jax.random.randint(_split(key)[0], (size,), 0, n_points - jnp.arange(size),
                                dtype=jnp.int64)
     picks = draws[:1]
@@ -113,7 +117,7 @@ class _SimplexState(typing.NamedTuple):
 
 def _simplex_search(wrenches, n_points, key, max_iter, active=True):
     """One restart, seven frictionless fingers. wrenches: (N', 6), the n_points wrenches padded
-    with zero rows (XLA's loops run 3-5x slower over an odd number of points); the padding is
+    with zero rows (sizes.POINT_ALIGN: XLA's loops are slower over odd counts); the padding is
     in C1, so never a candidate or a completion, and the random draws see n_points only, so it
     changes no result. max_iter may be traced; an inactive restart (padding) does nothing."""
     n_padded = wrenches.shape[0]
@@ -126,7 +130,7 @@ def _simplex_search(wrenches, n_points, key, max_iter, active=True):
         inv = jnp.linalg.inv(s)
         ok = jnp.max(jnp.abs(s @ inv - jnp.eye(6))) < 1e-8   # S spans R^6
         # Cone coordinates lam = w @ inv, one (N',) row per k, unrolled so that XLA makes one
-        # loop over the points (a (N', 6) product and reductions over its rows: 4x slower).
+        # loop over the points (a (N', 6) product and reductions over its rows are slower).
         lam = [sum(wrenches_t[i] * inv[i, k] for i in range(6)) for k in range(6)]
         in_s = jnp.zeros(n_padded, bool).at[base].set(True)
         c1 = ok & functools.reduce(jnp.logical_and, [l > -CLASSIFY_TOL for l in lam])
@@ -166,18 +170,15 @@ def _simplex_chunk(max_iter, n_points, wrenches, keys, active):
     return jax.lax.map(one, (keys, active))
 
 
-_CLASSIFY_BLOCK = 64  # points per block of the classification: (block, m, F) products stay small
-
-
 def _by_point_blocks(classify, wrenches, base):
     """Runs classify(block (B, m, 6)) -> (c1, c2_any, c2_all) over blocks of points (lax.map),
-    so that the (N, m, F) products against hundreds of facets never exist at once (at 4750
-    points, 8 edges and 1000 facets they would take 300 MB and most of the time), then drops S
+    so that the (N, m, F) products against hundreds of facets never exist at once (they would
+    take hundreds of megabytes and most of the time), then drops S
     from C2 and adds it to C1."""
     n = wrenches.shape[0]
-    padded = -(-n // _CLASSIFY_BLOCK) * _CLASSIFY_BLOCK
+    padded = -(-n // CLASSIFY_BLOCK) * CLASSIFY_BLOCK
     blocks = jnp.concatenate([wrenches, jnp.repeat(wrenches[:1], padded - n, axis=0)])
-    out = jax.lax.map(classify, blocks.reshape(-1, _CLASSIFY_BLOCK, *wrenches.shape[1:]))
+    out = jax.lax.map(classify, blocks.reshape(-1, CLASSIFY_BLOCK, *wrenches.shape[1:]))
     c1, c2_any, c2_all = (x.reshape(-1)[:n] for x in out)
     in_s = jnp.zeros(n, bool).at[base].set(True)
     return c1 | in_s, c2_any & ~in_s, c2_all & ~in_s
@@ -257,11 +258,11 @@ def classify_against_cone(table, base, mode, table_j=None):
         side = table @ u                        # when it has wrenches strictly on both sides
         both = np.any(side > CLASSIFY_TOL, axis=1) & np.any(side < -CLASSIFY_TOL, axis=1)
         return in_s, both & ~in_s
-    padded = jnp.asarray(np.resize(normals, (_jax.bucket(len(normals)), 6)))
+    padded = jnp.asarray(np.resize(normals, (bucket(len(normals)), 6)))
     if u is None:
-        out = _jax.run(_classify_cone, table_j, padded, jnp.asarray(base))
+        out = compilation.run(_classify_cone, table_j, padded, jnp.asarray(base))
     else:
-        out = _jax.run(_classify_flat_cone, table_j, padded, jnp.asarray(u), jnp.asarray(base))
+        out = compilation.run(_classify_flat_cone, table_j, padded, jnp.asarray(u), jnp.asarray(base))
     c1, c2_any, c2_all = (np.asarray(x) for x in out)
     return c1, c2_any if mode == "any" else c2_all
 
@@ -271,7 +272,7 @@ def _cone_search(table, normal_wrenches, key, size, mode, max_iter):
     n_points = table.shape[0]
     table_j = jnp.asarray(table)
     step_key = _split(key)[1]
-    base = np.asarray(_jax.run(_initial_jit, key, static=(n_points, size)))
+    base = np.asarray(compilation.run(_initial_jit, key, static=(n_points, size)))
     explored = np.zeros(n_points, bool)
     iteration = 0
     while True:
@@ -283,7 +284,7 @@ def _cone_search(table, normal_wrenches, key, size, mode, max_iter):
             return base, c2, iteration, EXHAUSTED
         if iteration >= max_iter:
             return base, c2, iteration, MAX_ITER
-        base = np.asarray(_jax.run(_replace_jit, jnp.asarray(base), normal_wrenches,
+        base = np.asarray(compilation.run(_replace_jit, jnp.asarray(base), normal_wrenches,
                                    jax.random.fold_in(step_key, iteration), jnp.asarray(~explored)))
         iteration += 1
 
@@ -312,9 +313,8 @@ def fc_possible(table) -> bool:
     return bool(res.status == 0 and -res.fun > CLASSIFY_TOL / k)
 
 
-_MASK_BUDGET = 1 << 26  # restarts x points of completion masks held at once (64 MB of bools)
-
 # One LP per object and model, not per call: at 250k points it takes longer than a restart.
+# (GraspObject arrays are read-only, so the answer cannot go stale.)
 _FC_POSSIBLE = weakref.WeakKeyDictionary()
 
 
@@ -325,9 +325,9 @@ def _fc_possible_cached(obj, model, table):
     return answers[model]
 
 
-@_jax.x64
-def find_fc_grasps(obj, model: ContactModel, restarts=64, seed=0, mode="any", max_iter=1000,
-                   first_restart=0) -> FCResult:
+@compilation.x64
+def find_fc_grasps(obj: GraspObject, model: ContactModel, *, restarts: int = 64, seed: int = 0,
+                   mode: str = "any", max_iter: int = 1000, first_restart: int = 0) -> FCResult:
     """Algorithm 1 over many random restarts.
 
     Args:
@@ -338,52 +338,75 @@ def find_fc_grasps(obj, model: ContactModel, restarts=64, seed=0, mode="any", ma
       mode: frictional rule for a contact in C2: "any" of its cone-edge wrenches (the paper's)
         or "all" of them (conservative). The same without friction.
       max_iter: most replacements in S per restart.
+      first_restart: the index of the first restart (to run a larger batch in chunks).
     Returns:
       FCResult.
+
+    Examples:
+      >>> import jaxgrasp as jg
+      >>> fc = jg.find_fc_grasps(jg.load_object("knight"), jg.ContactModel(7), restarts=4)
+      >>> fc.grasps.shape
+      (4, 7)
     """
-    restarts = _jax.check_count(restarts, "restarts")
-    max_iter = _jax.check_count(max_iter, "max_iter", minimum=0)
-    if mode not in ("any", "all"):
-        raise InputError(f"mode must be 'any' or 'all', got {mode!r}")
+    restarts = check_count(restarts, "restarts")
+    max_iter = check_count(max_iter, "max_iter", minimum=0)
+    check_choice(mode, "mode", MODES)
     n = model.fingers
     if obj.n_points < n:
         raise InputError(f"{n} fingers need at least {n} points, the object has {obj.n_points}")
     table = object_wrenches(obj, model)
     keys = restart_keys(int(seed), int(first_restart), restarts)
     if not _fc_possible_cached(obj, model, table):
-        return _nothing(restarts, n, obj.n_points)
+        return _nothing(restarts, n)
     if model.simplex:
-        wrenches = jnp.asarray(_jax.pad_points(table[:, 0, :].T).T)
-        # Each restart returns an (N,) mask of completions: blocks of restarts keep the masks
-        # held at once under _MASK_BUDGET entries, whatever R and N.
-        block = max(_jax.CHUNK * _jax.WORKERS, _MASK_BUDGET // obj.n_points)
-        parts, completions = [], []
-        for start in range(0, restarts, block):
-            *part, c2 = _jax.map_chunks(
-                lambda k, on: _jax.run(_simplex_chunk, wrenches, k, on,
-                                       static=(max_iter, obj.n_points)),
-                np.asarray(keys[start:start + block]))
-            parts.append(part)
-            completions += [np.flatnonzero(row) for row in c2]
-        base, iterations, status = (np.concatenate(x) for x in zip(*parts))
+        base, completions, iterations, status = _simplex_restarts(table, keys, max_iter)
     else:
-        normal_wrenches = jnp.asarray(table.mean(axis=1))
-        runs = _jax.thread_map(
-            lambda key: _cone_search(table, normal_wrenches, key, n - 1, mode, max_iter), keys)
-        base, c2, iterations, status = (np.array(x) for x in zip(*runs))
-        completions = [np.flatnonzero(row) for row in c2]
+        base, completions, iterations, status = _cone_restarts(table, keys, n - 1, mode, max_iter)
+    return _assemble(base, completions, iterations, status, keys)
+
+
+def _simplex_restarts(table, keys, max_iter):
+    """Seven frictionless fingers: every restart in the JAX loop, in chunks on every core."""
+    n_points = table.shape[0]
+    wrenches = jnp.asarray(pad_points(table[:, 0, :].T).T)
+    # Each restart returns an (N,) mask of completions: blocks of restarts keep the masks
+    # held at once under MASK_BUDGET entries, whatever R and N.
+    block = max(RESTART_CHUNK * batching.WORKERS, MASK_BUDGET // n_points)
+    parts, completions = [], []
+    for start in range(0, len(keys), block):
+        *part, c2 = batching.map_chunks(
+            lambda k, on: compilation.run(_simplex_chunk, wrenches, k, on,
+                                          static=(max_iter, n_points)),
+            np.asarray(keys[start:start + block]))
+        parts.append(part)
+        completions += [np.flatnonzero(row) for row in c2]
+    base, iterations, status = (np.concatenate(x) for x in zip(*parts))
+    return base, completions, iterations, status
+
+
+def _cone_restarts(table, keys, size, mode, max_iter):
+    """Every other model: one host loop per restart (Qhull per iteration), on every core."""
+    normal_wrenches = jnp.asarray(table.mean(axis=1))
+    runs = batching.thread_map(
+        lambda key: _cone_search(table, normal_wrenches, key, size, mode, max_iter), keys)
+    base, c2, iterations, status = (np.array(x) for x in zip(*runs))
+    return base, [np.flatnonzero(row) for row in c2], iterations, status
+
+
+def _assemble(base, completions, iterations, status, keys):
+    """The FCResult, with each found restart's grasp: its base plus a uniform completion, seeded
+    by the restart's own key."""
     found, key_words = status == FOUND, np.asarray(keys, np.uint32)
-    grasps = np.full((restarts, n), -1, np.int64)
-    for r in np.flatnonzero(found):  # a uniform completion, seeded by the restart's own key
+    grasps = np.full((len(status), base.shape[1] + 1), -1, np.int64)
+    for r in np.flatnonzero(found):
         pick = np.random.default_rng(key_words[r]).integers(len(completions[r]))
         grasps[r] = np.append(base[r], completions[r][pick])
-    return FCResult(status == FOUND, grasps, base.astype(np.int64), completions,
+    return FCResult(found, grasps, base.astype(np.int64), completions,
                     iterations.astype(np.int64), np.array([STATUS_NAMES[int(s)] for s in status]))
 
 
-def _nothing(restarts, n, n_points):
+def _nothing(restarts, n):
     return FCResult(np.zeros(restarts, bool), np.full((restarts, n), -1, np.int64),
                     np.full((restarts, n - 1), -1, np.int64),
                     [np.zeros(0, np.int64) for _ in range(restarts)], np.zeros(restarts, np.int64),
                     np.array([STATUS_NAMES[NO_FC_POSSIBLE]] * restarts))
-

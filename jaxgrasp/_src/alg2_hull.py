@@ -16,9 +16,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp import _jax
-from jaxgrasp._tolerances import CLASSIFY_TOL, IMPROVE_RTOL, SCREEN_RTOL
-from jaxgrasp.hull import ball_radius, closest_facet, estimate_hull, hull
+from jaxgrasp._src import compilation
+from jaxgrasp._src.tolerances import CLASSIFY_TOL, IMPROVE_RTOL, SCREEN_RTOL
+from jaxgrasp._src.hull import ball_radius, closest_facet, estimate_hull, hull
+from jaxgrasp._src.sizes import BOUND_BLOCK, BOUND_CALL, BOUND_FIRST_PASS, bucket
 
 
 def _directions(table, grasp, facet_contacts, current_hull, cache=None):
@@ -56,26 +57,21 @@ def _rest_support(own, directions, facet_contacts):
     return np.stack([np.max(np.delete(support, j, axis=0), axis=0) for j in facet_contacts])
 
 
-_BOUND_BLOCK = 128   # candidates per step of the kernel: its (block, m, U) products stay small
-_BOUND_CALL = 512    # candidates per call: one compiled shape for any number of candidates
-_FIRST_PASS = 256    # directions of the first pass over all candidates (of about 900)
-
-
 @jax.jit
 def _bounds_kernel(table, candidates, directions, rest):
     """Upper bounds on candidate qualities, min_u max(rest_j(u), h_c(u)).
 
     Args:
-      table: (N, m, 6) wrenches; candidates: (_BOUND_CALL,) point indices.
+      table: (N, m, 6) wrenches; candidates: (BOUND_CALL,) point indices.
       directions: (U, 6) unit directions; rest: (J, U) support of the grasp without contact j.
     Returns:
-      (_BOUND_CALL, J) bounds. Blocks of candidates keep the (C, m, U) products out of memory
-      (at 2500 candidates and 1000 directions they would take 150 MB).
+      (BOUND_CALL, J) bounds. Blocks of candidates keep the (C, m, U) products out of memory
+      (for thousands of candidates and directions they would take a large share of memory).
     """
     def block(idx):
         support = jnp.max(jnp.einsum("cmk,uk->cmu", table[idx], directions), axis=1)  # (B, U)
         return jnp.min(jnp.maximum(rest[None, :, :], support[:, None, :]), axis=-1)   # (B, J)
-    return jax.lax.map(block, candidates.reshape(-1, _BOUND_BLOCK)).reshape(-1, rest.shape[0])
+    return jax.lax.map(block, candidates.reshape(-1, BOUND_BLOCK)).reshape(-1, rest.shape[0])
 
 
 def _kernel_bounds(table_j, candidates, directions, rest, fingers):
@@ -83,12 +79,12 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers):
 
     Padding by repetition changes no min or max, and keeps the compiled shapes few: U to a
     power of two, J to the number of fingers, the candidates to whole calls."""
-    n_rest, u = len(rest), _jax.bucket(max(len(directions), 128))
+    n_rest, u = len(rest), bucket(max(len(directions), 128))
     padded = jnp.asarray(np.resize(directions, (u, 6)))
     rest = jnp.asarray(np.resize(np.resize(rest.T, (u, n_rest)).T, (fingers, u)))
-    c = -(-len(candidates) // _BOUND_CALL) * _BOUND_CALL
-    calls = np.resize(candidates, c).reshape(-1, _BOUND_CALL)
-    out = [_jax.run(_bounds_kernel, table_j, jnp.asarray(idx), padded, rest) for idx in calls]
+    c = -(-len(candidates) // BOUND_CALL) * BOUND_CALL
+    calls = np.resize(candidates, c).reshape(-1, BOUND_CALL)
+    out = [compilation.run(_bounds_kernel, table_j, jnp.asarray(idx), padded, rest) for idx in calls]
     return np.concatenate([np.asarray(o) for o in out])[:len(candidates), :n_rest]
 
 
@@ -106,12 +102,12 @@ def candidate_bounds(table_j, own, candidates, facet_contacts, directions, thres
     """
     rest = _rest_support(own, directions, facet_contacts)
     # Any subset of the directions gives an upper bound too: a first pass over the nearest
-    # _FIRST_PASS (least min_j rest_j(u)) puts most candidates below threshold, where they can
+    # BOUND_FIRST_PASS (least min_j rest_j(u)) puts most candidates below threshold, where they can
     # never win and their bounds are never looked at; the few rows left at or above threshold
-    # (about 15% after the first iteration) are redone over all directions, exactly.
-    if len(directions) <= _FIRST_PASS:
+    # are redone over all directions, exactly.
+    if len(directions) <= BOUND_FIRST_PASS:
         return _kernel_bounds(table_j, candidates, directions, rest, len(own))
-    near = np.argsort(np.min(rest, axis=0), kind="stable")[:_FIRST_PASS]
+    near = np.argsort(np.min(rest, axis=0), kind="stable")[:BOUND_FIRST_PASS]
     bounds = _kernel_bounds(table_j, candidates, directions[near], rest[:, near], len(own))
     redo = np.flatnonzero(np.max(bounds, axis=1) >= threshold)
     if len(redo):
@@ -181,14 +177,14 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
     Returns:
       (grasp (n,), history (k+1,) of qualities).
     """
-    m = table.shape[1]
+    edges = table.shape[1]
     table_j = jnp.asarray(table) if table_j is None else table_j
     grasp = np.array(grasp)
     current = hull(table[grasp].reshape(-1, 6))
     quality = ball_radius(current)
     history, rest_hulls = [quality], {}
     while quality > 0 and len(history) <= max_iter:
-        plane, facet_contacts = closest_facet(current, m)
+        plane, facet_contacts = closest_facet(current, edges)
         beyond = np.max(table @ plane[:6] + plane[6], axis=1) > CLASSIFY_TOL   # Ω_C
         beyond[grasp] = False
         candidates = np.flatnonzero(beyond)

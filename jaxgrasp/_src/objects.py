@@ -13,7 +13,7 @@ import warnings
 
 import numpy as np
 
-from jaxgrasp.errors import InputError
+from jaxgrasp._src.errors import InputError
 
 BUILTIN_OBJECTS = ("knight", "box")
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from jaxgrasp._tolerances import FC_TOL, ORIGIN_FACET_TOL, RANK_RTOL
+from jaxgrasp._src.tolerances import FC_TOL, ORIGIN_FACET_TOL, RANK_RTOL
 
 
 def rank(vectors) -> int:
@@ -61,10 +61,10 @@ def ball_radius(h) -> float:
 
 
 def estimate_hull(wrenches):
-    """A Qhull run without pre-merging ("Q0"), about 3x faster than hull, or None if it fails.
+    """A Qhull run without pre-merging ("Q0"), cheaper than hull, or None if it fails.
 
-    Its largest ball is not exact (within 1e-11 relative of largest_ball on 26,000 of Algorithm
-    2's candidate hulls), so it only screens out candidates far below a threshold.
+    Its largest ball is not exact (tolerances.SCREEN_RTOL says how close it was measured to be),
+    so it only screens out candidates far below a threshold.
     """
     try:
         return ConvexHull(np.asarray(wrenches, dtype=np.float64), qhull_options="Q0")
@@ -105,14 +105,14 @@ def cone_facets(wrenches):
     return np.ascontiguousarray(h.equations[through_origin, :-1] @ basis.T), u
 
 
-def closest_facet(h, m):
+def closest_facet(h, edges: int):
     """The facet F_Q of a grasp's hull nearest the origin, and the contacts it touches.
 
     Qhull triangulates non-simplicial facets; every piece on the same hyperplane belongs to F_Q.
 
     Args:
       h: the ConvexHull of a grasp's (n*m, 6) wrenches, rows ordered contact-major.
-      m: wrenches per contact.
+      edges: wrenches per contact (m).
     Returns:
       (equation (7,), contacts): F_Q's hyperplane and the sorted positions in the grasp of the
       contacts contributing a vertex to it.
@@ -121,4 +121,4 @@ def closest_facet(h, m):
     f = int(np.argmax(eq[:, -1]))
     same = np.all(np.abs(eq - eq[f]) < ORIGIN_FACET_TOL, axis=1)
     vertices = np.unique(h.simplices[same])
-    return eq[f], np.unique(vertices // m)
+    return eq[f], np.unique(vertices // edges)

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp.errors import InputError
+from jaxgrasp._src.errors import InputError
 
 MIN_FINGERS_FRICTIONLESS = 7
 MIN_FINGERS_FRICTIONAL = 3

@@ -15,20 +15,16 @@ import dataclasses
 import functools
 import hashlib
 import itertools
-import json
 import os
 import re
-import tempfile
 import time
 
 
-from jaxgrasp import _jax
-from jaxgrasp.contact import ContactModel
-from jaxgrasp.errors import InputError
+from jaxgrasp._src.checks import check_count
+from jaxgrasp._src.contact import ContactModel
+from jaxgrasp._src.errors import InputError
+from jaxgrasp._src.results import COLUMNS, arrow_table, table_rows, write_atomic, write_json
 
-COLUMNS = ("cell", "object", "fingers", "mu", "cone_edges", "strategy", "seed", "restart", "found",
-           "status", "q_initial", "q_final", "alg1_iterations", "alg2_iterations",
-           "alg1_completions", "seconds", "contacts_initial", "contacts_final")
 EXECUTORS = ("local", "dask")
 
 
@@ -87,21 +83,35 @@ def parse_seeds(spec):
     return values
 
 
-def grid(objects, models, strategies, seeds, restarts):
-    """The cells of a sweep, in grid order (objects, then models, strategies, seeds)."""
+def sweep_grid(objects, models=None, strategies=None, seeds="0:1", restarts: int = 32) -> list[Cell]:
+    """The cells of a sweep, in grid order (objects, then models, strategies, seeds).
+
+    Args:
+      objects: built-in names or mesh / point-cloud paths.
+      models: ContactModels or "FINGERS:MU[:CONE_EDGES]" strings; default ["7:0"].
+      strategies: "best" and/or "first"; default ["best"].
+      seeds: "START:STOP", "1,5,9", an int or a list of ints.
+      restarts: restarts per cell.
+
+    Examples:
+      >>> import jaxgrasp as jg
+      >>> len(jg.sweep_grid(["knight", "box"], ["7:0", "4:0.2:8"], ["best"], "0:2", 8))
+      8
+    """
     if not objects:
         raise InputError("a sweep needs at least one object")
-    models = [m if isinstance(m, ContactModel) else parse_model(m) for m in models or ["7:0"]]
+    models = [x if isinstance(x, ContactModel) else parse_model(x) for x in models or ["7:0"]]
     strategies = list(strategies or ["best"])
     for s in strategies:
         if s not in ("best", "first"):
             raise InputError(f"strategy must be best or first, got {s!r}")
-    restarts = _jax.check_count(restarts, "restarts")
-    return [Cell(str(o), m.fingers, m.mu, m.cone_edges, s, seed, restarts)
-            for o, m, s, seed in itertools.product(objects, models, strategies, parse_seeds(seeds))]
+    restarts = check_count(restarts, "restarts")
+    grid = itertools.product(objects, models, strategies, parse_seeds(seeds))
+    return [Cell(str(o), model.fingers, model.mu, model.cone_edges, s, seed, restarts)
+            for o, model, s, seed in grid]
 
 
-def load_config(path):
+def read_sweep_config(path: str | os.PathLike) -> list[Cell]:
     """A TOML sweep file with the command's keys: objects, model (list), strategy, seeds, restarts."""
     import tomllib
 
@@ -117,7 +127,7 @@ def load_config(path):
     if unknown:
         raise InputError(f"unknown keys in {path}: {', '.join(sorted(unknown))} (known: {', '.join(sorted(known))})")
     listify = lambda v: v if isinstance(v, list) else str(v).split(",")  # noqa: E731
-    return grid(listify(conf.get("objects", [])), listify(conf.get("models", conf.get("model", ["7:0"]))),
+    return sweep_grid(listify(conf.get("objects", [])), listify(conf.get("models", conf.get("model", ["7:0"]))),
                 listify(conf.get("strategies", conf.get("strategy", ["best"]))),
                 conf.get("seeds", "0:1"), conf.get("restarts", 32))
 
@@ -129,8 +139,8 @@ def _load(source):
     return jg.load_object(source)
 
 
-def run_cell(cell: Cell):
-    """Computes one cell. Returns (rows: dict of column lists, result document)."""
+def run_cell(cell: Cell) -> tuple[dict, dict]:
+    """Computes one cell. Returns (rows: {column: list}, its result document)."""
     import jaxgrasp as jg
 
     obj = _load(cell.object)
@@ -138,56 +148,18 @@ def run_cell(cell: Cell):
     start = time.perf_counter()
     res = jg.synthesize(obj, model, restarts=cell.restarts, seed=cell.seed, strategy=cell.strategy)
     seconds = (time.perf_counter() - start) / cell.restarts
-    fc, opt = res.fc, res.opt
-    r = cell.restarts
-    rows = {"cell": [cell.name] * r, "object": [cell.object] * r, "fingers": [cell.fingers] * r,
-            "mu": [cell.mu] * r, "cone_edges": [cell.cone_edges] * r, "strategy": [cell.strategy] * r,
-            "seed": [cell.seed] * r, "restart": list(range(r)), "found": fc.found.tolist(),
-            "status": [str(s) for s in fc.status], "q_initial": opt.initial_quality.tolist(),
-            "q_final": opt.quality.tolist(), "alg1_iterations": fc.iterations.tolist(),
-            "alg2_iterations": opt.iterations.tolist(),
-            "alg1_completions": [len(c) for c in fc.completions], "seconds": [seconds] * r,
-            "contacts_initial": [row.tolist() if ok else [] for row, ok in zip(res.initial, fc.found)],
-            "contacts_final": [row.tolist() if ok else [] for row, ok in zip(opt.grasps, fc.found)]}
-    return rows, res.to_dict()
-
-
-def _table(rows):
-    import pyarrow as pa
-
-    schema = pa.schema([("cell", pa.string()), ("object", pa.string()), ("fingers", pa.int64()),
-                        ("mu", pa.float64()), ("cone_edges", pa.int64()), ("strategy", pa.string()),
-                        ("seed", pa.int64()), ("restart", pa.int64()), ("found", pa.bool_()),
-                        ("status", pa.string()), ("q_initial", pa.float64()), ("q_final", pa.float64()),
-                        ("alg1_iterations", pa.int64()), ("alg2_iterations", pa.int64()),
-                        ("alg1_completions", pa.int64()), ("seconds", pa.float64()),
-                        ("contacts_initial", pa.list_(pa.int64())), ("contacts_final", pa.list_(pa.int64()))])
-    return pa.Table.from_pydict({c: rows[c] for c in COLUMNS}, schema=schema)
-
-
-def _atomic_write(path, write):
-    folder = os.path.dirname(path)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    doc = res.to_dict()
+    rows = table_rows(doc, cell=cell.name, object=cell.object, strategy=cell.strategy,
+                      seed=cell.seed, seconds=seconds)
+    return rows, doc
 
 
 def _save_cell(out, cell, rows, doc):
     import pyarrow.parquet as pq
 
     base = os.path.join(out, "cells", cell.name)
-
-    def write_json(tmp):
-        with open(tmp, "w") as f:
-            json.dump(doc, f)
-
-    _atomic_write(base + ".json", write_json)
-    _atomic_write(base + ".parquet", lambda tmp: pq.write_table(_table(rows), tmp))  # last: "done"
+    write_json(base + ".json", doc)
+    write_atomic(base + ".parquet", lambda tmp: pq.write_table(arrow_table(rows), tmp))  # "done"
 
 
 def _rebuild_table(out, cells):
@@ -196,12 +168,13 @@ def _rebuild_table(out, cells):
 
     parts = [pq.read_table(os.path.join(out, "cells", c.name + ".parquet")) for c in cells
              if os.path.exists(os.path.join(out, "cells", c.name + ".parquet"))]
-    table = pa.concat_tables(parts) if parts else _table({c: [] for c in COLUMNS})
-    _atomic_write(os.path.join(out, "restarts.parquet"), lambda tmp: pq.write_table(table, tmp))
+    table = pa.concat_tables(parts) if parts else arrow_table({c: [] for c in COLUMNS})
+    write_atomic(os.path.join(out, "restarts.parquet"), lambda tmp: pq.write_table(table, tmp))
     return table
 
 
-def sweep(cells, out, executor="local", scheduler=None, workers=2, progress=True):
+def sweep(cells: list[Cell], out: str | os.PathLike, *, executor: str = "local",
+          scheduler: str | None = None, workers: int = 2, progress: bool = True):
     """Runs the cells not yet done in `out`, writes their files and the table.
 
     Args:

@@ -20,11 +20,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp import _jax
-from jaxgrasp._tolerances import CLASSIFY_TOL, FC_TOL, IMPROVE_RTOL, TIE_RTOL
-from jaxgrasp.contact import ContactModel, object_wrenches
-from jaxgrasp.errors import InputError
-from jaxgrasp.quality import check_grasps, grasp_qualities, simplex_facets
+from jaxgrasp._src import batching, compilation
+from jaxgrasp._src.checks import check_choice, check_count, check_grasps
+from jaxgrasp._src.contact import ContactModel, object_wrenches
+from jaxgrasp._src.objects import GraspObject
+from jaxgrasp._src.quality import grasp_qualities, simplex_facets
+from jaxgrasp._src.sizes import pad_points
+from jaxgrasp._src.tolerances import CLASSIFY_TOL, FC_TOL, IMPROVE_RTOL, TIE_RTOL
 
 STRATEGIES = ("best", "first")
 
@@ -65,7 +67,7 @@ def swap_qualities(a, b, columns):
     Candidates run along the minor axis and the loops over vertices are unrolled, so that XLA
     makes one fused loop over the points. Minima compare fractions by cross-multiplying, and the
     only division is the last: one per point (a division per (j, k), r = β_k / β_j, made XLA
-    split the kernel into a dozen loops that each recomputed β: 2.7x slower).
+    split the kernel into a dozen loops that each recomputed β).
 
     Args:
       a: (7, 6), b: (7,) the rows β_k(x) = a_k·x + b_k of the current simplex, ordered so that
@@ -80,21 +82,21 @@ def swap_qualities(a, b, columns):
     beta = [sum(a[k, i] * columns[i] for i in range(6)) + b[k] for k in range(7)]
     inv_b = 1.0 / b
     ratio, vertex = beta[0] * inv_b[0], jnp.zeros(columns.shape[1], jnp.int32)
-    for m in range(1, 6):
-        r = beta[m] * inv_b[m]
-        vertex = jnp.where(r > ratio, m, vertex)
+    for v in range(1, 6):
+        r = beta[v] * inv_b[v]
+        vertex = jnp.where(r > ratio, v, vertex)
         ratio = jnp.maximum(r, ratio)
-    is_vertex = [vertex == m for m in range(6)]
+    is_vertex = [vertex == v for v in range(6)]
 
     def pick(values):  # per candidate: values[vertex]
         out = values[0]
-        for m in range(1, 6):
-            out = jnp.where(is_vertex[m], values[m], out)
+        for v in range(1, 6):
+            out = jnp.where(is_vertex[v], values[v], out)
         return out
 
     bj, gj, beta_j = pick(b[:6]), pick(g[:6]), pick(beta[:6])
     # The grasp's own vertices have β_q = 0 or 1 and are never beyond F_Q, nor is the zero
-    # padding of _jax.pad_points (β_q = b_q > 0). β_j ≈ 0 would make the new M singular.
+    # padding of sizes.pad_points (β_q = b_q > 0). β_j ≈ 0 would make the new M singular.
     fc = (beta[6] < -CLASSIFY_TOL) & (beta_j > CLASSIFY_TOL)
     num, den = bj * bj, gj                                          # the facet opposite w
     for k in range(7):
@@ -122,7 +124,7 @@ class _State(typing.NamedTuple):
 
 
 def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
-    """One restart: wrenches_t (6, N) padded by _jax.pad_points, grasp (7,) FC. Returns the final
+    """One restart: wrenches_t (6, N) padded by sizes.pad_points, grasp (7,) FC. Returns the final
     _State."""
 
     def current(g):
@@ -171,8 +173,9 @@ def _simplex_chunk(first, max_iter, wrenches_t, grasps, active):
                        (grasps, active))
 
 
-@_jax.x64
-def optimize(obj, model: ContactModel, grasps, strategy="best", max_iter=200) -> OptResult:
+@compilation.x64
+def optimize(obj: GraspObject, model: ContactModel, grasps, *, strategy: str = "best",
+             max_iter: int = 200) -> OptResult:
     """Algorithm 2 from each initial grasp.
 
     Args:
@@ -185,43 +188,59 @@ def optimize(obj, model: ContactModel, grasps, strategy="best", max_iter=200) ->
       max_iter: most swaps per grasp.
     Returns:
       OptResult.
+
+    Examples:
+      >>> import jaxgrasp as jg
+      >>> obj, model = jg.load_object("knight"), jg.ContactModel(7)
+      >>> opt = jg.optimize(obj, model, jg.find_fc_grasps(obj, model, restarts=4).grasps)
+      >>> bool((opt.quality >= opt.initial_quality).all())
+      True
     """
-    if strategy not in STRATEGIES:
-        raise InputError(f"strategy must be 'best' or 'first', got {strategy!r}")
-    max_iter = _jax.check_count(max_iter, "max_iter", minimum=0)
+    check_choice(strategy, "strategy", STRATEGIES)
+    max_iter = check_count(max_iter, "max_iter", minimum=0)
     g = check_grasps(obj, model, grasps, allow_missing=True).reshape(-1, model.fingers)
     table = object_wrenches(obj, model)
     live = np.flatnonzero(g[:, 0] >= 0)
-    out = g.copy()
+    finals, histories = g.copy(), [np.zeros(1) for _ in range(len(g))]
+    if len(live):
+        run = _simplex_restarts if model.simplex else _hull_restarts
+        finals[live], live_histories = run(table, g[live], strategy == "first", max_iter)
+        for r, history in zip(live, live_histories):
+            histories[r] = history
     quality = np.zeros(len(g))
-    iterations = np.zeros(len(g), np.int64)
-    histories = [np.zeros(1) for _ in range(len(g))]
-    if len(live) and model.simplex:
-        wrenches_t = jnp.asarray(_jax.pad_points(np.ascontiguousarray(table[:, 0, :].T)))
-        static = (strategy == "first", int(max_iter))
-        finals = _jax.map_chunks(lambda rows, active: _jax.run(
-            _simplex_chunk, wrenches_t, rows, active, static=static), g[live])
-        out[live] = finals.grasp
-        iterations[live] = finals.iteration
-        for i, r in enumerate(live):
-            histories[r] = finals.history[i, :iterations[r] + 1]
-    elif len(live):
-        from jaxgrasp.alg2_hull import hull_optimize
-        table_j = jnp.asarray(table)
-        runs = _jax.thread_map(
-            lambda grasp: hull_optimize(table, grasp, strategy == "first", int(max_iter), table_j),
-            g[live])
-        for r, (grasp, history) in zip(live, runs):
-            out[r], histories[r] = grasp, history
-            iterations[r] = len(history) - 1
-    quality[live] = grasp_qualities(obj, model, out[live], table)
+    quality[live] = grasp_qualities(obj, model, finals[live], table)
+    return _assemble(finals, quality, histories, np.shape(grasps))
+
+
+def _simplex_restarts(table, grasps, first, max_iter):
+    """Seven frictionless fingers: every restart in the JAX loop, in chunks on every core."""
+    wrenches_t = jnp.asarray(pad_points(np.ascontiguousarray(table[:, 0, :].T)))
+    finals = batching.map_chunks(lambda rows, active: compilation.run(
+        _simplex_chunk, wrenches_t, rows, active, static=(first, max_iter)), grasps)
+    histories = [h[:k + 1] for h, k in zip(finals.history, finals.iteration)]
+    return finals.grasp, histories
+
+
+def _hull_restarts(table, grasps, first, max_iter):
+    """Every other model: one host loop per restart (Qhull with support bounds), on every core."""
+    from jaxgrasp._src.alg2_hull import hull_optimize
+
+    table_j = jnp.asarray(table)
+    runs = batching.thread_map(
+        lambda grasp: hull_optimize(table, grasp, first, max_iter, table_j), grasps)
+    return np.array([grasp for grasp, _ in runs]), [history for _, history in runs]
+
+
+def _assemble(finals, quality, histories, shape):
+    """The OptResult in the shape the grasps came in; the last entry of each history is the exact
+    final quality."""
+    iterations = np.array([len(h) - 1 for h in histories], np.int64)
     initial = np.array([h[0] for h in histories])
     width = max((len(h) for h in histories), default=1)
-    padded = np.full((len(g), width), np.nan)
+    padded = np.full((len(finals), width), np.nan)
     for r, h in enumerate(histories):
         padded[r, :len(h)] = h
-        padded[r, len(h) - 1] = quality[r]  # the final entry is the exact final quality
-    shape = np.shape(grasps)[:-1]
-    return OptResult(out.reshape(np.shape(grasps)), quality.reshape(shape),
-                     initial.reshape(shape), iterations.reshape(shape),
-                     padded.reshape(shape + (width,)))
+        padded[r, len(h) - 1] = quality[r]
+    lead = shape[:-1]
+    return OptResult(finals.reshape(shape), quality.reshape(lead), initial.reshape(lead),
+                     iterations.reshape(lead), padded.reshape(lead + (width,)))

@@ -15,11 +15,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp import _jax
-from jaxgrasp._tolerances import FC_TOL
-from jaxgrasp.contact import ContactModel, edge_directions, object_wrenches
-from jaxgrasp.errors import InputError
-from jaxgrasp.hull import largest_ball
+from jaxgrasp._src import batching, compilation
+from jaxgrasp._src.checks import check_grasps
+from jaxgrasp._src.tolerances import FC_TOL
+from jaxgrasp._src.contact import ContactModel, edge_directions, object_wrenches
+from jaxgrasp._src.hull import largest_ball
+from jaxgrasp._src.objects import GraspObject
+from jaxgrasp._src.sizes import SEPARATION_CALL, SIMPLEX_BLOCK, SIMPLEX_CALL, bucket
 
 _SINGULAR_RESIDUAL = 1e-8  # |M M^-1 - I| above this: the seven wrenches do not span R^6
 
@@ -33,9 +35,9 @@ def simplex_facets(vertices):
       (a, b, ok): a (7, 6) and b (7,) with β_k(x) = a_k·x + b_k, and ok, False when the
       wrenches are affinely dependent (no simplex).
     """
-    m = jnp.concatenate([vertices.T, jnp.ones((1, 7), vertices.dtype)], axis=0)
-    inv = jnp.linalg.inv(m)
-    residual = jnp.max(jnp.abs(m @ inv - jnp.eye(7, dtype=m.dtype)))
+    matrix = jnp.concatenate([vertices.T, jnp.ones((1, 7), vertices.dtype)], axis=0)   # M
+    inv = jnp.linalg.inv(matrix)
+    residual = jnp.max(jnp.abs(matrix @ inv - jnp.eye(7, dtype=matrix.dtype)))
     ok = jnp.isfinite(residual) & (residual < _SINGULAR_RESIDUAL)
     return inv[:, :6], inv[:, 6], ok
 
@@ -47,7 +49,7 @@ def _simplex_qualities(columns):
     v_k - v_7: the barycentric rows are a_k = (D^-1)_k, b_k = -a_k·v_7 for k < 7, and
     a_7 = -Σ a_k, b_7 = 1 - Σ b_k. The batch runs along the minor axis and the Gauss-Jordan
     elimination (partial pivoting) is unrolled into scalar operations on (B,) vectors, so XLA
-    makes it one vectorised loop: a batched jnp.linalg.inv is about 4x slower on a CPU.
+    makes it one vectorised loop, faster on a CPU than a batched jnp.linalg.inv.
 
     Args:
       columns: (6, 7, B) the seven wrenches v_k of each simplex.
@@ -87,13 +89,10 @@ def _simplex_qualities(columns):
     return jnp.where(inside, distance, 0.0)
 
 
-_BLOCK = 256  # simplices per vectorised block: a block's [D | I] stays in the L1/L2 cache
-
-
 @jax.jit
 def _simplex_quality_batch(table_t, grasps):
-    """table_t (6, N) wrenches, grasps (B, 7) int, B a multiple of _BLOCK -> (B,) qualities."""
-    blocks = grasps.reshape(-1, _BLOCK, 7)
+    """table_t (6, N) wrenches, grasps (B, 7) int, B a multiple of SIMPLEX_BLOCK -> (B,) qualities."""
+    blocks = grasps.reshape(-1, SIMPLEX_BLOCK, 7)
     return jax.lax.map(lambda g: _simplex_qualities(table_t[:, g.T]), blocks).reshape(-1)
 
 
@@ -107,7 +106,7 @@ def _separated(wrenches):
     Gilbert's algorithm walks toward the point p of the hull nearest the origin; a p with
     p·w > 0 for every w is a strict separating direction, checked here in float64. A grasp it
     certifies is not force closure; an uncertified one still gets its exact Qhull hull. Random
-    frictional grasps are mostly not FC: 128 steps certify 94% of random 4-finger knight grasps.
+    frictional grasps are mostly not FC, and most of them are certified in these steps.
     """
     def one(w):
         scale = jnp.max(jnp.abs(w))
@@ -123,61 +122,34 @@ def _separated(wrenches):
     return jax.vmap(one)(wrenches)
 
 
-def check_grasps(obj, model: ContactModel, grasps, allow_missing=False):
-    """Validates contact indices at the API boundary.
+def force_directions(obj: GraspObject, model: ContactModel, contacts=None) -> np.ndarray:
+    """Unit force directions of each contact's primitive wrenches (the friction cone's edges).
 
     Args:
-      grasps: (..., fingers) integer indices into obj.points.
-      allow_missing: accept rows of -1 (a restart that found no grasp).
+      obj: a GraspObject; model: a ContactModel.
+      contacts: (k,) indices into obj.points, default all points.
     Returns:
-      the grasps as an int64 array.
-    """
-    try:
-        g = np.asarray(grasps)
-    except (TypeError, ValueError):
-        raise InputError("contacts must be an array of integer indices") from None
-    if g.size and not np.issubdtype(g.dtype, np.integer):
-        if not (np.issubdtype(g.dtype, np.floating) and np.all(np.isfinite(g)) and np.all(g == np.round(g))):
-            raise InputError("contacts must be integer indices into the object's points")
-    g = g.astype(np.int64)
-    if g.ndim == 0 or g.shape[-1] != model.fingers:
-        raise InputError(f"a grasp needs {model.fingers} contacts (the model's fingers), "
-                         f"got shape {g.shape}")
-    rows = g.reshape(-1, model.fingers)
-    missing = np.all(rows == -1, axis=1) if allow_missing else np.zeros(len(rows), bool)
-    live = rows[~missing]
-    bad = (live < 0) | (live >= obj.n_points)
-    if np.any(bad):
-        raise InputError(f"contact index {int(live[bad][0])} is out of range: the object has "
-                         f"{obj.n_points} points (0..{obj.n_points - 1})")
-    ordered = np.sort(live, axis=1)
-    repeated = ordered[:, 1:] == ordered[:, :-1]
-    if np.any(repeated):
-        raise InputError(f"contact {int(ordered[:, 1:][repeated][0])} is repeated in a grasp: "
-                         f"each finger needs its own point")
-    return g
+      (k, m, 3) float64, object frame: the m = model.cone_edges edges of each contact's
+      linearised cone, or the inward normal itself (m = 1) without friction.
 
-
-def cone_edges(obj, model: ContactModel, contacts=None):
-    """Unit force directions of each contact's primitive wrenches.
-
-    Args:
-      contacts: (k,) indices, default all points.
-    Returns:
-      (k, m, 3): the m friction-cone edges, or the normal itself (m = 1) without friction.
+    Examples:
+      >>> import jaxgrasp as jg
+      >>> obj = jg.load_object("knight")
+      >>> jg.force_directions(obj, jg.ContactModel(4, mu=0.2), [0, 1, 2, 3]).shape
+      (4, 8, 3)
     """
     idx = slice(None) if contacts is None else np.asarray(contacts, dtype=np.int64)
     return edge_directions(obj.normals[idx], model)
 
 
-def grasp_wrenches(obj, model: ContactModel, grasp):
-    """(n*m, 6) float64 primitive wrenches of one grasp, contact-major."""
+def grasp_wrenches(obj: GraspObject, model: ContactModel, grasp) -> np.ndarray:
+    """(n*m, 6) float64 primitive wrenches of one grasp (n,), contact-major: (force, torque / ρ)."""
     g = check_grasps(obj, model, grasp)
     return object_wrenches(obj, model)[g].reshape(-1, 6)
 
 
-@_jax.x64
-def quality(obj, model: ContactModel, grasps):
+@compilation.x64
+def quality(obj: GraspObject, model: ContactModel, grasps) -> np.ndarray:
     """Largest-ball quality of grasps.
 
     Args:
@@ -187,13 +159,20 @@ def quality(obj, model: ContactModel, grasps):
       (...) float64: the distance from the wrench-space origin to the nearest facet of the hull
       of each grasp's primitive wrenches (torques divided by obj.torque_scale); 0 when the grasp
       is not force closure.
+
+    Examples:
+      >>> import jaxgrasp as jg
+      >>> obj, model = jg.load_object("knight"), jg.ContactModel(7)
+      >>> q = jg.quality(obj, model, [[0, 1, 2, 3, 4, 5, 6]])
+      >>> q.shape
+      (1,)
     """
     g = check_grasps(obj, model, grasps)
     return grasp_qualities(obj, model, g.reshape(-1, model.fingers)).reshape(g.shape[:-1])
 
 
-def is_force_closure(obj, model: ContactModel, grasps):
-    """(...) bool: whether the origin is strictly inside each grasp's wrench hull."""
+def is_force_closure(obj: GraspObject, model: ContactModel, grasps) -> np.ndarray:
+    """(...) bool: whether the origin is strictly inside each grasp's (..., fingers) wrench hull."""
     return quality(obj, model, grasps) > 0
 
 
@@ -206,24 +185,24 @@ def grasp_qualities(obj, model, grasps, table=None):
         return out
     if model.simplex:
         flat = jnp.asarray(np.ascontiguousarray(table[:, 0, :].T))
-        chunk = 1 << 13  # one compiled shape (about 5 ms a chunk), chunks spread over threads
+        chunk = SIMPLEX_CALL  # one compiled shape; chunks spread over threads
 
         def one(start):
             rows = live[start:start + chunk]
             padded = np.zeros((chunk, 7), np.int64)
             padded[:len(rows)] = grasps[rows]
             padded[len(rows):] = np.arange(7)  # any valid grasp; its result is dropped
-            return np.asarray(_jax.run(_simplex_quality_batch, flat, jnp.asarray(padded)))[:len(rows)]
+            return np.asarray(compilation.run(_simplex_quality_batch, flat, jnp.asarray(padded)))[:len(rows)]
 
-        out[live] = np.concatenate(_jax.thread_map(one, range(0, len(live), chunk)))
+        out[live] = np.concatenate(batching.thread_map(one, range(0, len(live), chunk)))
         return out
-    chunk = 1 << 12
+    chunk = SEPARATION_CALL
     hard = []
     for start in range(0, len(live), chunk):
         rows = live[start:start + chunk]
-        padded = np.resize(grasps[rows], (_jax.bucket(len(rows)), grasps.shape[1]))
-        outside = np.asarray(_jax.run(_separated, jnp.asarray(table[padded].reshape(len(padded), -1, 6))))
+        padded = np.resize(grasps[rows], (bucket(len(rows)), grasps.shape[1]))
+        outside = np.asarray(compilation.run(_separated, jnp.asarray(table[padded].reshape(len(padded), -1, 6))))
         hard.append(rows[~outside[:len(rows)]])
     hard = np.concatenate(hard)
-    out[hard] = _jax.thread_map(lambda r: largest_ball(table[grasps[r]].reshape(-1, 6)), hard)
+    out[hard] = batching.thread_map(lambda r: largest_ball(table[grasps[r]].reshape(-1, 6)), hard)
     return out

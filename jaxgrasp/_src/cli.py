@@ -16,7 +16,7 @@ import os
 import sys
 import warnings
 
-from jaxgrasp.errors import InputError
+from jaxgrasp._src.errors import InputError
 
 
 def _floats(text, count, name):
@@ -134,16 +134,16 @@ def _quality(args):
 
 
 def _sweep(args):
-    from jaxgrasp import sweep as sw
+    from jaxgrasp._src import sweep as sw
 
     if args.config:
         if args.objects or args.model:
             raise InputError("give either CONFIG.toml or --objects/--model, not both")
-        cells = sw.load_config(args.config)
+        cells = sw.read_sweep_config(args.config)
     else:
         if not args.objects:
             raise InputError("give CONFIG.toml or --objects (e.g. --objects knight,box)")
-        cells = sw.grid(args.objects.split(","), args.model, args.strategy.split(","),
+        cells = sw.sweep_grid(args.objects.split(","), args.model, args.strategy.split(","),
                         args.seeds, args.restarts)
     table = sw.sweep(cells, args.out, executor=args.executor, scheduler=args.scheduler,
                      workers=args.workers, progress=not args.no_progress)
@@ -153,14 +153,14 @@ def _sweep(args):
 
 
 def _plot(args):
-    from jaxgrasp.figures import plot_results
+    from jaxgrasp._src.plots import plot_results
 
     for path in plot_results(args.source, args.out):
         print(f"wrote {path}")
 
 
 def _show(args):
-    from jaxgrasp.figures import show_grasp
+    from jaxgrasp._src.render import show_grasp
 
     mesh = args.mesh if args.mesh is not None else _source_mesh(args.result)
     print(f"wrote {show_grasp(args.result, args.restart, args.out, object_mesh=mesh)}")
@@ -172,7 +172,7 @@ def _source_mesh(result_path):
     import json
 
     import jaxgrasp as jg
-    from jaxgrasp.objects import BUILTIN_OBJECTS
+    from jaxgrasp._src.objects import BUILTIN_OBJECTS
 
     try:
         with open(result_path) as f:
@@ -192,9 +192,9 @@ def _source_mesh(result_path):
 def main(argv=None):
     """Entry point; returns the exit status."""
     args = _parser().parse_args(argv)
-    from jaxgrasp import _jax
+    from jaxgrasp._src.compilation import enable_persistent_cache
 
-    _jax.enable_persistent_cache()
+    enable_persistent_cache()
     try:
         {"synth": _synth, "quality": _quality, "sweep": _sweep, "plot": _plot,
          "show": _show}[args.command](args)
@@ -202,10 +202,6 @@ def main(argv=None):
         print(f"jaxgrasp: error: {err}", file=sys.stderr)
         return 2
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
 
 
 def entry():

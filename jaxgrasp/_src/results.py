@@ -1,0 +1,275 @@
+"""The result of a synthesis and its file, `jaxgrasp.result/1`: the one owner of the format.
+
+Everything that writes, reads or tabulates a result comes here: the document (`SynthesisResult.
+to_dict`), the atomic writer (used by `save` and by sweeps), the reader (figures, the command),
+the per-restart table's columns and Arrow types (sweeps and figures), and the run statistics
+(the summary, the paper's examples, the notebooks).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+import typing
+
+import numpy as np
+
+from jaxgrasp._src.alg1 import FCResult
+from jaxgrasp._src.alg2 import OptResult
+from jaxgrasp._src.contact import ContactModel, edge_directions
+from jaxgrasp._src.errors import InputError
+
+SCHEMA = "jaxgrasp.result/1"
+
+# The per-restart table (a sweep's restarts.parquet, or a result file read as one cell): each
+# column and its Arrow type, in order.
+TABLE_COLUMNS = (
+    ("cell", "string"), ("object", "string"), ("fingers", "int64"), ("mu", "float64"),
+    ("cone_edges", "int64"), ("strategy", "string"), ("seed", "int64"), ("restart", "int64"),
+    ("found", "bool"), ("status", "string"), ("q_initial", "float64"), ("q_final", "float64"),
+    ("alg1_iterations", "int64"), ("alg2_iterations", "int64"), ("alg1_completions", "int64"),
+    ("seconds", "float64"), ("contacts_initial", "list<int64>"), ("contacts_final", "list<int64>"),
+)
+COLUMNS = tuple(name for name, _ in TABLE_COLUMNS)
+
+
+class RunStatistics(typing.NamedTuple):
+    """What a batch of restarts did, over the restarts that found an FC grasp (NaN if none).
+
+    Attributes:
+      restarts: R; found: restarts with an FC grasp; n_points: the object's N.
+      q_initial_mean, q_initial_median, q_final_mean, q_final_median, q_final_best: qualities.
+      factor_mean, factor_median: the improvement factor Q_final / Q_initial per restart.
+      alg1_iterations, fc_grasps, alg2_iterations: means per restart.
+      seconds_per_restart: Algorithms 1 and 2 after compilation, divided by R.
+      compile_s: compilation, apart.
+    """
+
+    restarts: int
+    found: int
+    n_points: int
+    q_initial_mean: float
+    q_initial_median: float
+    q_final_mean: float
+    q_final_median: float
+    q_final_best: float
+    factor_mean: float
+    factor_median: float
+    alg1_iterations: float
+    fc_grasps: float
+    alg2_iterations: float
+    seconds_per_restart: float
+    compile_s: float
+
+
+def completion_grasps(base: np.ndarray, completions: np.ndarray) -> np.ndarray:
+    """(K, n) int: the grasps of Algorithm 1, its base S (n-1,) plus each completion (K,)."""
+    base, completions = np.asarray(base), np.asarray(completions)
+    return np.column_stack([np.repeat(base[None], len(completions), 0), completions])
+
+
+@dataclasses.dataclass
+class SynthesisResult:
+    """Both algorithms over R restarts.
+
+    Attributes:
+      object: the GraspObject; model: the ContactModel.
+      fc: FCResult of Algorithm 1; opt: OptResult of Algorithm 2 from `initial`.
+      initial: (R, n) int, the completion each restart's Algorithm 2 started from (-1: none).
+      timing: compile_s, alg1_s, alg2_s (wall time after compilation), total_s.
+      first_restart: index of the first restart (chunks of a larger run).
+      settings: the arguments that made it (seed, strategy, mode, initial, iteration limits).
+    """
+
+    object: object
+    model: ContactModel
+    fc: FCResult
+    opt: OptResult
+    initial: np.ndarray
+    timing: dict
+    first_restart: int = 0
+    settings: dict = dataclasses.field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """The `jaxgrasp.result/1` document (plain JSON types)."""
+        obj, model = self.object, self.model
+        return {
+            "schema": SCHEMA,
+            "object": {"source": obj.source, "n_points": obj.n_points,
+                       "center": obj.center.tolist(), "center_kind": obj.center_kind,
+                       "torque_scale": obj.torque_scale,
+                       "points": obj.points.tolist(), "normals": obj.normals.tolist()},
+            "model": {"fingers": model.fingers, "mu": model.mu, "cone_edges": model.cone_edges},
+            "settings": dict(self.settings),
+            "runs": [self._run(r) for r in range(len(self.initial))],
+            "timing": dict(self.timing),
+        }
+
+    def _run(self, r):
+        found = bool(self.fc.found[r])
+        run = {"restart": self.first_restart + r, "found": found, "status": str(self.fc.status[r]),
+               "alg1": {"iterations": int(self.fc.iterations[r]),
+                        "fc_grasps": int(len(self.fc.completions[r]))}}
+        if found:
+            history = self.opt.history[r]
+            run["initial"] = self._grasp(self.initial[r], self.opt.initial_quality[r])
+            run["final"] = self._grasp(self.opt.grasps[r], self.opt.quality[r])
+            run["alg2"] = {"iterations": int(self.opt.iterations[r]),
+                           "history": history[~np.isnan(history)].tolist()}
+        return run
+
+    def _grasp(self, contacts, quality):
+        obj = self.object
+        grasp = {"contacts": [int(i) for i in contacts], "points": obj.points[contacts].tolist(),
+                 "normals": obj.normals[contacts].tolist()}
+        if self.model.frictional:
+            grasp["edges"] = edge_directions(obj.normals[contacts], self.model).tolist()
+        grasp["quality"] = float(quality)
+        return grasp
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Writes the result file atomically (a partial file is never left under `path`)."""
+        write_json(path, self.to_dict())
+
+    def statistics(self) -> RunStatistics:
+        """The batch's statistics (means over the restarts that found an FC grasp)."""
+        found = self.fc.found
+        q0, q1 = self.opt.initial_quality[found], self.opt.quality[found]
+        factor = q1 / q0 if found.any() else np.full(1, np.nan)
+
+        def mean(x):
+            return float(np.mean(x)) if len(x) else float("nan")
+
+        def median(x):
+            return float(np.median(x)) if len(x) else float("nan")
+
+        t = self.timing
+        return RunStatistics(
+            restarts=len(found), found=int(found.sum()), n_points=self.object.n_points,
+            q_initial_mean=mean(q0), q_initial_median=median(q0), q_final_mean=mean(q1),
+            q_final_median=median(q1), q_final_best=float(np.max(q1)) if len(q1) else float("nan"),
+            factor_mean=mean(factor), factor_median=median(factor),
+            alg1_iterations=mean(self.fc.iterations[found]),
+            fc_grasps=mean([len(c) for c, f in zip(self.fc.completions, found) if f]),
+            alg2_iterations=mean(self.opt.iterations[found]),
+            seconds_per_restart=(t["alg1_s"] + t["alg2_s"]) / len(found),
+            compile_s=t["compile_s"])
+
+    def summary(self) -> str:
+        """A few lines a person can read."""
+        obj, model, s = self.object, self.model, self.statistics()
+        friction = f"mu={model.mu:g}, m={model.cone_edges}" if model.frictional else "frictionless"
+        lines = [f"{obj.source}: {obj.n_points} points, centre {np.round(obj.center, 4).tolist()} "
+                 f"({obj.center_kind}), torque scale {obj.torque_scale:.6g}"]
+        normals = getattr(obj, "normals_kind", "face normals")
+        if normals.startswith("estimated"):
+            lines.append(f"normals: {normals}")
+        lines += [f"model: {model.fingers} fingers, {friction}",
+                  f"restarts with an FC grasp: {s.found}/{s.restarts}"]
+        if s.found:
+            lines += [
+                f"quality  initial: mean {s.q_initial_mean:.4g}  median {s.q_initial_median:.4g}",
+                f"quality  final:   mean {s.q_final_mean:.4g}  median {s.q_final_median:.4g}",
+                f"mean improvement factor: {s.factor_mean:.3g} (median {s.factor_median:.3g})",
+                f"Algorithm 1: mean {s.alg1_iterations:.3g} iterations, "
+                f"mean {s.fc_grasps:.3g} FC grasps",
+                f"Algorithm 2: mean {s.alg2_iterations:.3g} iterations"]
+        else:
+            statuses, counts = np.unique(self.fc.status, return_counts=True)
+            lines.append("no FC grasp: " + ", ".join(f"{s} x{c}" for s, c in zip(statuses, counts)))
+        t = self.timing
+        lines.append(f"time: compile {t['compile_s']:.2f} s, Algorithm 1 {t['alg1_s']:.3f} s, "
+                     f"Algorithm 2 {t['alg2_s']:.3f} s, {1e3 * s.seconds_per_restart:.2f} ms "
+                     f"per restart after compilation")
+        return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------ writing and reading
+
+def write_atomic(path: str | os.PathLike, write: typing.Callable[[str], None]) -> None:
+    """Calls write(temporary path) in path's folder, then renames it to path, so that a reader
+    (or a run killed midway, SIGKILL included) never sees a partial file under `path`."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_json(path: str | os.PathLike, doc: dict) -> None:
+    """Writes a result document atomically."""
+
+    def dump(tmp):
+        with open(tmp, "w") as f:
+            json.dump(doc, f)
+
+    write_atomic(path, dump)
+
+
+def read_result(path: str | os.PathLike) -> dict:
+    """A `jaxgrasp.result/1` document, or one InputError that says what is wrong with the file."""
+    path = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as f:
+            doc = json.load(f)
+    except OSError as e:
+        raise InputError(f"cannot read {path}: {e.strerror or e}") from None
+    except ValueError:
+        raise InputError(f"{path} is not a JSON file (expected {SCHEMA})") from None
+    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+        got = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
+        raise InputError(f"{path} is not a {SCHEMA} file (schema: {got!r})")
+    if not all(k in doc for k in ("object", "model", "runs")) or not doc["runs"]:
+        raise InputError(f"{path} has no runs, or lacks its object or model")
+    return doc
+
+
+# ------------------------------------------------------------------------------ the per-restart table
+
+def table_rows(doc: dict, **fixed) -> dict:
+    """A result document's runs as the table's columns: {column: list}.
+
+    Args:
+      doc: a `jaxgrasp.result/1` document.
+      fixed: the columns that the document does not hold (cell, object, strategy, seed, seconds);
+        fingers, mu and cone_edges come from the document's model. A restart without an FC grasp
+        has qualities 0, no iterations of Algorithm 2 and no contacts.
+    """
+    model = doc["model"]
+    fixed = {"fingers": int(model["fingers"]), "mu": float(model["mu"]),
+             "cone_edges": int(model["cone_edges"]), **fixed}
+    rows = []
+    for run in doc["runs"]:
+        found = bool(run["found"])
+        rows.append({**fixed, "restart": run["restart"], "found": found, "status": run["status"],
+                     "q_initial": run["initial"]["quality"] if found else 0.0,
+                     "q_final": run["final"]["quality"] if found else 0.0,
+                     "alg1_iterations": run["alg1"]["iterations"],
+                     "alg2_iterations": run["alg2"]["iterations"] if found else 0,
+                     "alg1_completions": run["alg1"]["fc_grasps"],
+                     "contacts_initial": run["initial"]["contacts"] if found else [],
+                     "contacts_final": run["final"]["contacts"] if found else []})
+    return {c: [row[c] for row in rows] for c in COLUMNS}
+
+
+def arrow_table(rows: dict):
+    """The table's columns {column: list} as a pyarrow Table with the table's types."""
+    import pyarrow as pa
+
+    types = {"string": pa.string(), "int64": pa.int64(), "float64": pa.float64(),
+             "bool": pa.bool_(), "list<int64>": pa.list_(pa.int64())}
+    schema = pa.schema([(name, types[kind]) for name, kind in TABLE_COLUMNS])
+    return pa.Table.from_pydict({c: rows[c] for c in COLUMNS}, schema=schema)
+
+
+def quality_histories(doc: dict) -> list:
+    """The quality at each Algorithm 2 iteration of every run that found an FC grasp."""
+    return [r["alg2"]["history"] for r in doc["runs"] if r.get("found") and "alg2" in r]

@@ -1,0 +1,49 @@
+"""Block sizes and padding, in one place.
+
+XLA compiles one executable per shape, so every kernel sees a few fixed shapes: batches are cut
+into blocks of the sizes below and padded, and the padding never reaches a result. Each size says
+what it keeps small; none changes a result.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Restarts per kernel call (lax.map inside): one compiled shape serves every batch size.
+RESTART_CHUNK = 16
+
+# Points are padded with zero wrenches to a multiple of this: XLA's loops over points run several
+# times slower over an odd count. A zero wrench is never a candidate or a completion.
+POINT_ALIGN = 128
+
+# Algorithm 1, cone classification: points per block, so that the (block, edges, facets)
+# products against hundreds of facets never exist for all points at once.
+CLASSIFY_BLOCK = 64
+
+# Algorithm 1, seven frictionless fingers: restarts x points of completion masks held at once.
+MASK_BUDGET = 1 << 26
+
+# Frictional Algorithm 2 bounds: candidates per step of the kernel (its (block, edges, directions)
+# products stay small), candidates per call (one compiled shape), and the directions of the first,
+# cheap pass over all candidates.
+BOUND_BLOCK = 128
+BOUND_CALL = 512
+BOUND_FIRST_PASS = 256
+
+# Quality of 6-simplices: simplices per vectorised block (its [D | I] stays in cache) and per call.
+SIMPLEX_BLOCK = 256
+SIMPLEX_CALL = 1 << 13
+
+# Quality of other grasps: grasps per call of the separating-direction kernel.
+SEPARATION_CALL = 1 << 12
+
+
+def bucket(n: int) -> int:
+    """The next power of two >= n: batches of similar size share one compiled kernel."""
+    return 1 << max(0, int(np.ceil(np.log2(max(n, 1)))))
+
+
+def pad_points(wrenches_t: np.ndarray) -> np.ndarray:
+    """(6, N) wrenches padded with zero columns to a multiple of POINT_ALIGN. The kernels that
+    take them keep the padding out of every result (a zero wrench is never a candidate)."""
+    return np.pad(wrenches_t, ((0, 0), (0, -wrenches_t.shape[1] % POINT_ALIGN)))

@@ -1,0 +1,68 @@
+"""The batched driver: Algorithm 1, then Algorithm 2 from one of each restart's FC grasps."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from jaxgrasp._src import compilation
+from jaxgrasp._src.alg1 import find_fc_grasps
+from jaxgrasp._src.alg2 import optimize
+from jaxgrasp._src.checks import check_choice
+from jaxgrasp._src.contact import ContactModel
+from jaxgrasp._src.objects import GraspObject
+from jaxgrasp._src.quality import grasp_qualities
+from jaxgrasp._src.results import SynthesisResult, completion_grasps
+
+INITIAL_CHOICES = ("random", "best")
+
+
+@compilation.x64
+def synthesize(obj: GraspObject, model: ContactModel, *, restarts: int = 64, seed: int = 0,
+               initial: str = "random", strategy: str = "best", mode: str = "any",
+               max_iter_fc: int = 1000, max_iter_opt: int = 200,
+               first_restart: int = 0) -> SynthesisResult:
+    """Algorithm 1, then Algorithm 2 from one of each restart's FC grasps.
+
+    Args:
+      obj: a GraspObject; model: a ContactModel.
+      restarts, seed, mode, first_restart: as find_fc_grasps (restart i is the same alone, in a
+        batch or in chunks); max_iter_fc: its max_iter.
+      initial: the completion Algorithm 2 starts from: "random" (a seeded choice, that of
+        find_fc_grasps) or "best" (the highest quality).
+      strategy: as optimize; max_iter_opt: its max_iter.
+    Returns:
+      SynthesisResult.
+
+    Examples:
+      >>> import jaxgrasp as jg
+      >>> res = jg.synthesize(jg.load_object("knight"), jg.ContactModel(7), restarts=4)
+      >>> bool(res.fc.found.all())
+      True
+    """
+    check_choice(initial, "initial", INITIAL_CHOICES)
+    start = time.perf_counter()
+    compiled_before = compilation.compile_seconds()
+    fc = find_fc_grasps(obj, model, restarts=restarts, seed=seed, mode=mode,
+                        max_iter=max_iter_fc, first_restart=first_restart)
+    grasps = fc.grasps if initial == "random" else _best_completions(obj, model, fc)
+    compile_1 = compilation.compile_seconds() - compiled_before
+    middle = time.perf_counter()
+    opt = optimize(obj, model, grasps, strategy=strategy, max_iter=max_iter_opt)
+    end = time.perf_counter()
+    compile_s = compilation.compile_seconds() - compiled_before
+    timing = {"compile_s": compile_s, "alg1_s": middle - start - compile_1,
+              "alg2_s": end - middle - (compile_s - compile_1), "total_s": end - start}
+    settings = {"seed": int(seed), "strategy": strategy, "mode": mode, "initial": initial,
+                "max_iter_fc": int(max_iter_fc), "max_iter_opt": int(max_iter_opt),
+                "first_restart": int(first_restart)}
+    return SynthesisResult(obj, model, fc, opt, grasps, timing, int(first_restart), settings)
+
+
+def _best_completions(obj, model, fc):
+    grasps = fc.grasps.copy()
+    for r in np.flatnonzero(fc.found):
+        options = completion_grasps(fc.bases[r], fc.completions[r])
+        grasps[r] = options[np.argmax(grasp_qualities(obj, model, options))]
+    return grasps
