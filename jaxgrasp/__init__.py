@@ -6,7 +6,7 @@ The whole public API::
     model = ContactModel(fingers=7, mu=0.0, cone_edges=8)
     fc = find_fc_grasps(obj, model, restarts=64)  # Algorithm 1
     opt = optimize(obj, model, fc.grasps)         # Algorithm 2
-    res = synthesize(obj, model, restarts=64)     # both; res.summary(), res.statistics(), res.save()
+    res = synthesize(obj, model, restarts=64)     # both: res.summary(), .statistics(), .save()
     quality(obj, model, grasps); is_force_closure(obj, model, grasps)
     force_directions(obj, model, contacts); grasp_wrenches(obj, model, grasp)
     sweep(sweep_grid(["knight"], ["7:0", "4:0.2:8"], ["best"], "0:4", 32), "sweep/")

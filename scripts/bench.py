@@ -78,12 +78,17 @@ def median(xs):
 def load(source, n_quick=None, quick=False):
     """A GraspObject; under --quick a seeded random subsample of n_quick of its points."""
     import jaxgrasp as jg
+
     obj = jg.load_object(source)  # a CentreWarning, where it is due, goes to stderr
     label = short(obj.source)
     if quick and n_quick and n_quick < obj.n_points:
         idx = np.sort(np.random.default_rng(0).choice(obj.n_points, n_quick, replace=False))
-        obj = jg.GraspObject.from_points(obj.points[idx], obj.normals[idx], obj.center,
-                                         source=f"{label}[{n_quick} of {obj.n_points}]")
+        obj = jg.GraspObject.from_points(
+            obj.points[idx],
+            obj.normals[idx],
+            obj.center,
+            source=f"{label}[{n_quick} of {obj.n_points}]",
+        )
     return obj
 
 
@@ -95,6 +100,7 @@ def subdivided_knight():
     """The original knight subdivided once (250,000 faces), then its first 26,667 faces once
     more: 330,001 faces. The T-junctions this leaves do not matter to a cloud of centroids."""
     import trimesh
+
     mesh = trimesh.load(ORIGINAL_KNIGHT, force="mesh").subdivide()
     return mesh.subdivide(face_index=np.arange(26_667))
 
@@ -103,9 +109,16 @@ def subdivided_knight():
 def synth(obj, model, restarts, strategy):
     """jg.synthesize over `restarts` from seed 0, as the arrays the rows need."""
     import jaxgrasp as jg
+
     res = jg.synthesize(obj, model, restarts=restarts, seed=0, strategy=strategy)
-    return dict(timing=res.timing, initial=res.initial, found=res.fc.found, grasps=res.opt.grasps,
-                quality=res.opt.quality, iterations=res.opt.iterations)
+    return dict(
+        timing=res.timing,
+        initial=res.initial,
+        found=res.fc.found,
+        grasps=res.opt.grasps,
+        quality=res.opt.quality,
+        iterations=res.opt.iterations,
+    )
 
 
 def time_synth(obj, model, restarts, strategy, repeats, label=""):
@@ -116,17 +129,21 @@ def time_synth(obj, model, restarts, strategy, repeats, label=""):
     for i in range(max(1, repeats)):
         runs.append(synth(obj, model, restarts, strategy))
         log(f"  [{label}] timed call {i + 1}: {runs[-1]['timing']['total_s']:.2f} s")
-    t = dict(compile_s=first["timing"]["compile_s"], first_s=first["timing"]["total_s"],
-             run_s=median([r["timing"]["total_s"] for r in runs]),
-             alg1_s=median([r["timing"]["alg1_s"] for r in runs]),
-             alg2_s=median([r["timing"]["alg2_s"] for r in runs]),
-             calls_s=[round(r["timing"]["total_s"], 4) for r in runs])
+    t = dict(
+        compile_s=first["timing"]["compile_s"],
+        first_s=first["timing"]["total_s"],
+        run_s=median([r["timing"]["total_s"] for r in runs]),
+        alg1_s=median([r["timing"]["alg1_s"] for r in runs]),
+        alg2_s=median([r["timing"]["alg2_s"] for r in runs]),
+        calls_s=[round(r["timing"]["total_s"], 4) for r in runs],
+    )
     return runs[-1], t
 
 
 def library_paths(obj, model, grasps, strategy):
     """The library's grasp after each swap, per restart, from jg.optimize(max_iter=1) chained."""
     import jaxgrasp as jg
+
     g = np.array(grasps)
     paths = [[row.copy()] for row in g]
     while True:
@@ -145,9 +162,12 @@ def reference_alg2(obj, model, res, strategy, budget, label):
     import bench_reference as ref
 
     import jaxgrasp as jg
+
     if budget <= 0:
         return {}
-    table = ref.wrench_table(obj.points, jg.force_directions(obj, model), obj.center, obj.torque_scale)
+    table = ref.wrench_table(
+        obj.points, jg.force_directions(obj, model), obj.center, obj.torque_scale
+    )
     alive = np.flatnonzero(res["found"])
     compare = strategy == "best"
     times, agree, same_sets, ties, chain_bad, peak = [], 0, 0, 0, 0, None
@@ -158,7 +178,7 @@ def reference_alg2(obj, model, res, strategy, budget, label):
         follow = None
         if compare:
             if r not in paths:  # the library's paths, a few restarts at a time, untimed
-                rows = alive[i:i + (16 if model.simplex else 1)]
+                rows = alive[i : i + (16 if model.simplex else 1)]
                 found, finals = library_paths(obj, model, res["initial"][rows], strategy)
                 paths.update((row, (path, final)) for row, path, final in zip(rows, found, finals))
             follow, final = paths.pop(r)
@@ -183,12 +203,15 @@ def reference_alg2(obj, model, res, strategy, budget, label):
             said = spent
             log(f"  [{label} reference] {len(times)} restarts, {spent:.1f} s")
     k = len(times)
-    out = dict(ref_restarts=k, ref_s_per_restart=sum(times) / k if k else float("nan"),
-               ref_peak_mib=peak)
+    out = dict(
+        ref_restarts=k, ref_s_per_restart=sum(times) / k if k else float("nan"), ref_peak_mib=peak
+    )
     if compare and k:
-        out["agreement"] = (f"{agree}/{k} same Q, {same_sets}/{k} same contacts, "
-                            f"{ties} tied (broken toward the library)"
-                            + (f", {chain_bad} max_iter=1 chains off the real run" if chain_bad else ""))
+        out["agreement"] = (
+            f"{agree}/{k} same Q, {same_sets}/{k} same contacts, "
+            f"{ties} tied (broken toward the library)"
+            + (f", {chain_bad} max_iter=1 chains off the real run" if chain_bad else "")
+        )
         out["agree"] = agree
     elif k:
         out["agreement"] = "not compared (candidate orders differ)"
@@ -200,12 +223,23 @@ def synth_rows(name, obj, model, restarts, strategy, args, ref_budget, **kw):
     res, t = time_synth(obj, model, restarts, strategy, kw.pop("repeats", args.repeats), **kw)
     rss = peak_rss_mib()
     found = res["found"]
-    base = dict(workload=name, object=short(obj.source), n_points=obj.n_points,
-                fingers=model.fingers, mu=model.mu, cone_edges=model.cone_edges, strategy=strategy,
-                restarts=restarts, compile_s=t["compile_s"],
-                first_call_s=t["first_s"], calls_s=t["calls_s"], peak_rss_mib=rss,
-                mean_final_q=float(res["quality"][found].mean()) if found.any() else 0.0,
-                found=int(found.sum()), mean_alg2_iterations=float(res["iterations"][found].mean()))
+    base = dict(
+        workload=name,
+        object=short(obj.source),
+        n_points=obj.n_points,
+        fingers=model.fingers,
+        mu=model.mu,
+        cone_edges=model.cone_edges,
+        strategy=strategy,
+        restarts=restarts,
+        compile_s=t["compile_s"],
+        first_call_s=t["first_s"],
+        calls_s=t["calls_s"],
+        peak_rss_mib=rss,
+        mean_final_q=float(res["quality"][found].mean()) if found.any() else 0.0,
+        found=int(found.sum()),
+        mean_alg2_iterations=float(res["iterations"][found].mean()),
+    )
     both = dict(base, phase="Alg.1+2", run_s=t["run_s"])
     alg2 = dict(base, phase="Alg.2", run_s=t["alg2_s"])
     alg2.update(reference_alg2(obj, model, res, strategy, ref_budget, f"{name} {strategy}"))
@@ -214,37 +248,65 @@ def synth_rows(name, obj, model, restarts, strategy, args, ref_budget, **kw):
 
 def w1(args):
     import jaxgrasp as jg
+
     obj = load("knight", 1000, args.quick)
-    return synth_rows("W1", obj, jg.ContactModel(7), 32 if args.quick else 1000, "best", args,
-                      args.ref_budget)
+    return synth_rows(
+        "W1", obj, jg.ContactModel(7), 32 if args.quick else 1000, "best", args, args.ref_budget
+    )
 
 
 def w2(args):
     import jaxgrasp as jg
+
     obj = load("knight", 80, args.quick)
     model = jg.ContactModel(4, mu=0.2, cone_edges=8)
     restarts = 2 if args.quick else args.w2_restarts
     rows = []
     for strategy in ("first", "best"):
-        rows += synth_rows("W2", obj, model, restarts, strategy, args, args.ref_budget,
-                           repeats=args.w2_repeats, label=f"W2 {strategy}")
+        rows += synth_rows(
+            "W2",
+            obj,
+            model,
+            restarts,
+            strategy,
+            args,
+            args.ref_budget,
+            repeats=args.w2_repeats,
+            label=f"W2 {strategy}",
+        )
     return rows
 
 
-SCALING = [("box", "box", 200), ("knight", "knight", 200), ("YCB cracker box", CRACKER_BOX, 100),
-           ("original knight", ORIGINAL_KNIGHT, 50), ("original knight subdivided", None, 20)]
+SCALING = [
+    ("box", "box", 200),
+    ("knight", "knight", 200),
+    ("YCB cracker box", CRACKER_BOX, 100),
+    ("original knight", ORIGINAL_KNIGHT, 50),
+    ("original knight subdivided", None, 20),
+]
 
 
 def w3(args):
     import jaxgrasp as jg
+
     model = jg.ContactModel(7)
     obj = load(ORIGINAL_KNIGHT, 2000, args.quick)
     rows = synth_rows("W3", obj, model, 16 if args.quick else 200, "best", args, args.ref_budget)
     restarts = 64 if args.quick else 1000  # for the memory high-water: restarts are chunked
     res = synth(obj, model, restarts, "best")
-    rows.append(dict(rows[0], phase="Alg.1+2 (memory)", restarts=restarts, run_s=res["timing"]["total_s"], calls_s=[],
-                     compile_s=None, first_call_s=None, peak_rss_mib=peak_rss_mib(),
-                     mean_final_q=float(res["quality"][res["found"]].mean())))
+    rows.append(
+        dict(
+            rows[0],
+            phase="Alg.1+2 (memory)",
+            restarts=restarts,
+            run_s=res["timing"]["total_s"],
+            calls_s=[],
+            compile_s=None,
+            first_call_s=None,
+            peak_rss_mib=peak_rss_mib(),
+            mean_final_q=float(res["quality"][res["found"]].mean()),
+        )
+    )
     return rows
 
 
@@ -252,6 +314,7 @@ def w3_scaling(args):
     """The scaling table, in its own worker, smallest N first (so the RSS high-water is the
     current size's)."""
     import jaxgrasp as jg
+
     model, scaling = jg.ContactModel(7), []
     sizes = SCALING[::2] if args.quick else SCALING  # --quick: three sizes, three compilations
     for i, (label, source, restarts) in enumerate(sizes):
@@ -259,14 +322,23 @@ def w3_scaling(args):
         obj = load(source, 400 * 3**i, args.quick)
         restarts = 8 if args.quick else restarts
         res, t = time_synth(obj, model, restarts, "best", args.repeats, label=label)
-        row = dict(object=label, n_points=obj.n_points, restarts=restarts, compile_s=t["compile_s"],
-                   s_per_restart=t["run_s"] / restarts, alg1_s_per_restart=t["alg1_s"] / restarts,
-                   alg2_s_per_restart=t["alg2_s"] / restarts, peak_rss_mib=peak_rss_mib(),
-                   mean_alg2_iterations=float(res["iterations"][res["found"]].mean()),
-                   alg2_us_per_iteration=1e6 * t["alg2_s"] / max(1, int(res["iterations"].sum())))
+        row = dict(
+            object=label,
+            n_points=obj.n_points,
+            restarts=restarts,
+            compile_s=t["compile_s"],
+            s_per_restart=t["run_s"] / restarts,
+            alg1_s_per_restart=t["alg1_s"] / restarts,
+            alg2_s_per_restart=t["alg2_s"] / restarts,
+            peak_rss_mib=peak_rss_mib(),
+            mean_alg2_iterations=float(res["iterations"][res["found"]].mean()),
+            alg2_us_per_iteration=1e6 * t["alg2_s"] / max(1, int(res["iterations"].sum())),
+        )
         row.update(reference_alg2(obj, model, res, "best", args.ref_budget / len(sizes), label))
         scaling.append(row)
-        log(f"  [W3 scaling] {label}: N={obj.n_points}, {1e3 * row['s_per_restart']:.1f} ms/restart")
+        log(
+            f"  [W3 scaling] {label}: N={obj.n_points}, {1e3 * row['s_per_restart']:.1f} ms/restart"
+        )
     return [], scaling
 
 
@@ -285,40 +357,65 @@ def w4(args):
     import bench_reference as ref
 
     import jaxgrasp as jg
+
     obj, rng, rows = load("knight"), np.random.default_rng(0), []
-    for model, count in [(jg.ContactModel(7), 2000 if args.quick else 100_000),
-                         (jg.ContactModel(4, mu=0.2, cone_edges=8), 200 if args.quick else 10_000)]:
+    for model, count in [
+        (jg.ContactModel(7), 2000 if args.quick else 100_000),
+        (jg.ContactModel(4, mu=0.2, cone_edges=8), 200 if args.quick else 10_000),
+    ]:
         grasps = random_grasps(rng, obj.n_points, count, model.fingers)
         walls = []
         for _ in range(1 + max(1, args.repeats)):  # the first call compiles
             start = time.perf_counter()
             q = jg.quality(obj, model, grasps)
             walls.append(time.perf_counter() - start)
-        row = dict(workload="W4", phase="quality", object=obj.source, n_points=obj.n_points,
-                   fingers=model.fingers, mu=model.mu, cone_edges=model.cone_edges, strategy="-",
-                   restarts=count, unit="grasps", compile_s=max(0.0, walls[0] - median(walls[1:])),
-                   first_call_s=walls[0], run_s=median(walls[1:]), calls_s=walls[1:],
-                   peak_rss_mib=peak_rss_mib(), mean_final_q=float(q.mean()),
-                   fc_fraction=float(np.mean(q > 0)))
+        row = dict(
+            workload="W4",
+            phase="quality",
+            object=obj.source,
+            n_points=obj.n_points,
+            fingers=model.fingers,
+            mu=model.mu,
+            cone_edges=model.cone_edges,
+            strategy="-",
+            restarts=count,
+            unit="grasps",
+            compile_s=max(0.0, walls[0] - median(walls[1:])),
+            first_call_s=walls[0],
+            run_s=median(walls[1:]),
+            calls_s=walls[1:],
+            peak_rss_mib=peak_rss_mib(),
+            mean_final_q=float(q.mean()),
+            fc_fraction=float(np.mean(q > 0)),
+        )
         rows.append((row, model, grasps, q))
     for row, model, grasps, q in rows:  # the references, after every jaxgrasp timing (RSS)
         if args.ref_budget <= 0:
             continue
-        table = ref.wrench_table(obj.points, jg.force_directions(obj, model), obj.center, obj.torque_scale)
+        table = ref.wrench_table(
+            obj.points, jg.force_directions(obj, model), obj.center, obj.torque_scale
+        )
         done, spent, peak, qs = 0, 0.0, None, []
         while done < len(grasps) and spent < args.ref_budget / 2:
             if peak is None:
                 tracemalloc.start()
             start = time.perf_counter()
-            qs.append(ref.quality_loop(table, grasps[done:done + 500]))
+            qs.append(ref.quality_loop(table, grasps[done : done + 500]))
             spent += time.perf_counter() - start
             if peak is None:
                 peak = tracemalloc.get_traced_memory()[1] / 2**20
                 tracemalloc.stop()
             done += len(qs[-1])
-        agree = int(np.sum(np.abs(np.concatenate(qs) - q[:done]) <= QUALITY_RTOL * q[:done] + 1e-15))
-        row.update(ref_restarts=done, ref_s_per_restart=spent / done, ref_peak_mib=peak,
-                   agreement=f"{agree}/{done} same Q", agree=agree)
+        agree = int(
+            np.sum(np.abs(np.concatenate(qs) - q[:done]) <= QUALITY_RTOL * q[:done] + 1e-15)
+        )
+        row.update(
+            ref_restarts=done,
+            ref_s_per_restart=spent / done,
+            ref_peak_mib=peak,
+            agreement=f"{agree}/{done} same Q",
+            agree=agree,
+        )
     return [row for row, *_ in rows]
 
 
@@ -328,14 +425,21 @@ def fmt(x, spec):
 
 
 def markdown(header, rows):
-    print("\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-                    + ["| " + " | ".join(map(str, r)) + " |" for r in rows]))
+    print(
+        "\n".join(
+            ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+            + ["| " + " | ".join(map(str, r)) + " |" for r in rows]
+        )
+    )
 
 
 def ref_cells(r, per):
     ref = r.get("ref_s_per_restart")
-    return [f"{fmt(ref, '.3g')} ({r.get('ref_restarts', 0)})",
-            fmt(ref / per if ref else None, ".3g"), r.get("agreement", "-")]
+    return [
+        f"{fmt(ref, '.3g')} ({r.get('ref_restarts', 0)})",
+        fmt(ref / per if ref else None, ".3g"),
+        r.get("agreement", "-"),
+    ]
 
 
 def print_tables(rows, scaling):
@@ -343,40 +447,108 @@ def print_tables(rows, scaling):
     for r in rows:
         per = r["run_s"] / r["restarts"]
         friction = f"mu {r['mu']:g} m {r['cone_edges']}" if r["mu"] else "frictionless"
-        cells.append([r["workload"], f"{r['object']} ({r['n_points']})", f"{r['fingers']}f {friction}",
-                      r["strategy"], r["phase"], f"{r['restarts']}{' grasps' if r.get('unit') else ''}",
-                      fmt(r["compile_s"], ".2f"), fmt(r["first_call_s"], ".2f"), f"{r['run_s']:.3f}",
-                      f"{per:.3g}", f"{1 / per:.4g}", f"{r['peak_rss_mib']:.0f}",
-                      fmt(r["mean_final_q"], ".4g"), fmt(r.get("ref_peak_mib"), ".1f"),
-                      *ref_cells(r, per)])
-    markdown(["workload", "object (N)", "model", "strategy", "phase", "restarts", "compile s",
-              "first-call s", "run s", "s/restart", "restarts/s", "peak RSS MiB", "mean final Q",
-              "ref peak MiB", "ref s/restart (restarts)", "ratio ref/jaxgrasp", "agreement"], cells)
-    print("\nratio = reference s/restart / jaxgrasp s/restart of the row's phase (the references "
-          "implement Algorithm 2 and the quality only); peak RSS: the worker process's high-water "
-          "(getrusage) before its references ran; ref peak: tracemalloc over the first reference "
-          "restart; agreement: final quality within 1e-9 relative (ties between equally good swaps "
-          "are broken toward the library's choice, see the module docstring).")
+        cells.append(
+            [
+                r["workload"],
+                f"{r['object']} ({r['n_points']})",
+                f"{r['fingers']}f {friction}",
+                r["strategy"],
+                r["phase"],
+                f"{r['restarts']}{' grasps' if r.get('unit') else ''}",
+                fmt(r["compile_s"], ".2f"),
+                fmt(r["first_call_s"], ".2f"),
+                f"{r['run_s']:.3f}",
+                f"{per:.3g}",
+                f"{1 / per:.4g}",
+                f"{r['peak_rss_mib']:.0f}",
+                fmt(r["mean_final_q"], ".4g"),
+                fmt(r.get("ref_peak_mib"), ".1f"),
+                *ref_cells(r, per),
+            ]
+        )
+    markdown(
+        [
+            "workload",
+            "object (N)",
+            "model",
+            "strategy",
+            "phase",
+            "restarts",
+            "compile s",
+            "first-call s",
+            "run s",
+            "s/restart",
+            "restarts/s",
+            "peak RSS MiB",
+            "mean final Q",
+            "ref peak MiB",
+            "ref s/restart (restarts)",
+            "ratio ref/jaxgrasp",
+            "agreement",
+        ],
+        cells,
+    )
+    print(
+        "\nratio = reference s/restart / jaxgrasp s/restart of the row's phase (the references "
+        "implement Algorithm 2 and the quality only); peak RSS: the worker process's high-water "
+        "(getrusage) before its references ran; ref peak: tracemalloc over the first reference "
+        "restart; agreement: final quality within 1e-9 relative (ties between equally good swaps "
+        "are broken toward the library's choice, see the module docstring)."
+    )
     if not scaling:
         return
-    print("\nScaling (W3): frictionless, 7 fingers, strategy best; seconds per restart after "
-          "compilation (median of the repeats); growth relative to the smallest N\n")
+    print(
+        "\nScaling (W3): frictionless, 7 fingers, strategy best; seconds per restart after "
+        "compilation (median of the repeats); growth relative to the smallest N\n"
+    )
     cells, first, prev = [], scaling[0], None
     for s in scaling:
         per = s["s_per_restart"]
-        slope = math.log(per / prev["s_per_restart"]) / math.log(s["n_points"] / prev["n_points"]) \
-            if prev else None
-        cells.append([s["object"], s["n_points"], s["restarts"], f"{s['compile_s']:.2f}", f"{per:.4g}",
-                      f"{s['alg1_s_per_restart']:.3g}", f"{s['alg2_s_per_restart']:.3g}",
-                      f"{s['n_points'] / first['n_points']:.3g}", f"{per / first['s_per_restart']:.3g}",
-                      fmt(slope, ".2f"), f"{s['peak_rss_mib']:.0f}", f"{s['mean_alg2_iterations']:.1f}",
-                      f"{s['alg2_us_per_iteration']:.4g}",
-                      *ref_cells(s, s["alg2_s_per_restart"])])
+        slope = (
+            math.log(per / prev["s_per_restart"]) / math.log(s["n_points"] / prev["n_points"])
+            if prev
+            else None
+        )
+        cells.append(
+            [
+                s["object"],
+                s["n_points"],
+                s["restarts"],
+                f"{s['compile_s']:.2f}",
+                f"{per:.4g}",
+                f"{s['alg1_s_per_restart']:.3g}",
+                f"{s['alg2_s_per_restart']:.3g}",
+                f"{s['n_points'] / first['n_points']:.3g}",
+                f"{per / first['s_per_restart']:.3g}",
+                fmt(slope, ".2f"),
+                f"{s['peak_rss_mib']:.0f}",
+                f"{s['mean_alg2_iterations']:.1f}",
+                f"{s['alg2_us_per_iteration']:.4g}",
+                *ref_cells(s, s["alg2_s_per_restart"]),
+            ]
+        )
         prev = s
-    markdown(["object", "N", "restarts", "compile s", "s/restart", "Alg.1 s/restart",
-              "Alg.2 s/restart", "N / N0", "time / time0", "exponent vs previous", "peak RSS MiB",
-              "Alg.2 iterations", "Alg.2 µs/iteration", "ref Alg.2 s/restart (restarts)", "ratio (Alg.2)", "agreement"],
-             cells)
+    markdown(
+        [
+            "object",
+            "N",
+            "restarts",
+            "compile s",
+            "s/restart",
+            "Alg.1 s/restart",
+            "Alg.2 s/restart",
+            "N / N0",
+            "time / time0",
+            "exponent vs previous",
+            "peak RSS MiB",
+            "Alg.2 iterations",
+            "Alg.2 µs/iteration",
+            "ref Alg.2 s/restart (restarts)",
+            "ratio (Alg.2)",
+            "agreement",
+        ],
+        cells,
+    )
 
 
 def worker(args):
@@ -390,10 +562,18 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny sizes (CI: it only has to run)")
     parser.add_argument("--only", default=",".join(WORKLOADS), help="e.g. W1,W4")
-    parser.add_argument("--repeats", type=int, default=None,
-                        help="timed calls after the first (default 3, --quick 1)")
-    parser.add_argument("--ref-budget", type=float, default=None,
-                        help="seconds for each reference (default 60, --quick 3; 0: none)")
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=None,
+        help="timed calls after the first (default 3, --quick 1)",
+    )
+    parser.add_argument(
+        "--ref-budget",
+        type=float,
+        default=None,
+        help="seconds for each reference (default 60, --quick 3; 0: none)",
+    )
     parser.add_argument("--w2-restarts", type=int, default=100)
     parser.add_argument("--w2-repeats", type=int, default=1, help="timed W2 runs (they are slow)")
     parser.add_argument("--json", default=None, help="also write the rows here")
@@ -417,8 +597,18 @@ def main():
         with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as tmp:
             path = tmp.name
         try:
-            done = subprocess.run([sys.executable, os.path.abspath(__file__), *sys.argv[1:],
-                                   "--worker", name, "--worker-out", path], check=False)
+            done = subprocess.run(
+                [
+                    sys.executable,
+                    os.path.abspath(__file__),
+                    *sys.argv[1:],
+                    "--worker",
+                    name,
+                    "--worker-out",
+                    path,
+                ],
+                check=False,
+            )
             if done.returncode != 0:
                 failed.append(name)
                 continue
@@ -432,8 +622,11 @@ def main():
     print_tables(rows, scaling)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"rows": rows, "scaling": scaling, "argv": sys.argv[1:],
-                       "quick": args.quick}, f, indent=1)
+            json.dump(
+                {"rows": rows, "scaling": scaling, "argv": sys.argv[1:], "quick": args.quick},
+                f,
+                indent=1,
+            )
     if failed:
         log(f"failed workloads: {', '.join(failed)}")
         return 1

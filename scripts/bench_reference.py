@@ -30,12 +30,12 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 # The same thresholds as the library's, so that both sides agree on borderline points:
-BEYOND_TOL = 1e-10     # a wrench is beyond a hyperplane when beta < -BEYOND_TOL (or offset > it)
-COPLANAR_TOL = 1e-10   # Qhull facets whose equations differ by less than this are one facet
-IMPROVE_RTOL = 1e-12   # a swap must improve the quality by more than this, relatively
-FC_TOL = 1e-12         # a radius at or below this is not force closure
-TIE_RTOL = 1e-9        # swaps whose qualities differ by less than this, relatively, tie
-BATCH = 8192           # candidates per batched inverse (bounds memory on big objects)
+BEYOND_TOL = 1e-10  # a wrench is beyond a hyperplane when beta < -BEYOND_TOL (or offset > it)
+COPLANAR_TOL = 1e-10  # Qhull facets whose equations differ by less than this are one facet
+IMPROVE_RTOL = 1e-12  # a swap must improve the quality by more than this, relatively
+FC_TOL = 1e-12  # a radius at or below this is not force closure
+TIE_RTOL = 1e-9  # swaps whose qualities differ by less than this, relatively, tie
+BATCH = 8192  # candidates per batched inverse (bounds memory on big objects)
 
 
 def wrench_table(points, edges, center, rho):
@@ -70,7 +70,7 @@ def _simplex_rows(vertices):
     m[..., :6, :] = np.swapaxes(vertices, -1, -2)
     try:
         inv = np.linalg.inv(m)
-    except np.linalg.LinAlgError:              # an exactly singular matrix somewhere in the batch
+    except np.linalg.LinAlgError:  # an exactly singular matrix somewhere in the batch
         inv = np.full(m.shape, np.nan)
         flat, out = m.reshape(-1, 7, 7), inv.reshape(-1, 7, 7)
         for i in range(len(flat)):
@@ -140,10 +140,10 @@ def simplex_alg2(wrenches, grasp, strategy="best", max_iter=200, follow=None):
         threshold = quality * (1 + IMPROVE_RTOL)
         chosen, all_scores = None, []
         for start in range(0, len(candidates), BATCH):
-            cand = candidates[start:start + BATCH]
+            cand = candidates[start : start + BATCH]
             trial = np.broadcast_to(wrenches[g], (len(cand), 6, 7, 6)).copy()  # (C, j, vertex, 6)
             trial[:, np.arange(6), columns, :] = wrenches[cand][:, None, :]
-            scores = _simplex_scores(*_simplex_rows(trial))                       # (C, 6)
+            scores = _simplex_scores(*_simplex_rows(trial))  # (C, 6)
             if strategy == "first":
                 hits = np.flatnonzero(scores.ravel() > threshold)
                 if len(hits):
@@ -154,7 +154,7 @@ def simplex_alg2(wrenches, grasp, strategy="best", max_iter=200, follow=None):
                 all_scores.append(scores)
         if all_scores:
             scores = np.concatenate(all_scores)
-            c, col = divmod(int(np.argmax(scores)), 6)          # lowest (point, vertex) of the max
+            c, col = divmod(int(np.argmax(scores)), 6)  # lowest (point, vertex) of the max
             if scores[c, col] > threshold:
                 chosen = (candidates[c], columns[col])
                 tied = scores >= scores[c, col] * (1 - TIE_RTOL)
@@ -175,7 +175,7 @@ def simplex_alg2(wrenches, grasp, strategy="best", max_iter=200, follow=None):
 def _hull(points):
     try:
         return ConvexHull(points)
-    except (QhullError, ValueError):           # flat or degenerate wrench set: no hull
+    except (QhullError, ValueError):  # flat or degenerate wrench set: no hull
         return None
 
 

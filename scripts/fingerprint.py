@@ -19,10 +19,15 @@ import numpy as np
 import jaxgrasp as jg
 
 # (object, fingers, mu, cone_edges, strategy, restarts)
-CASES = [("knight", 7, 0.0, 8, "best", 24), ("knight", 7, 0.0, 8, "first", 24),
-         ("box", 7, 0.0, 8, "best", 16), ("knight", 8, 0.0, 8, "best", 6),
-         ("knight", 4, 0.2, 8, "best", 6), ("knight", 4, 0.2, 8, "first", 6),
-         ("box", 3, 0.5, 6, "best", 4)]
+CASES = [
+    ("knight", 7, 0.0, 8, "best", 24),
+    ("knight", 7, 0.0, 8, "first", 24),
+    ("box", 7, 0.0, 8, "best", 16),
+    ("knight", 8, 0.0, 8, "best", 6),
+    ("knight", 4, 0.2, 8, "best", 6),
+    ("knight", 4, 0.2, 8, "first", 6),
+    ("box", 3, 0.5, 6, "best", 4),
+]
 
 
 def fingerprints() -> dict:
@@ -35,8 +40,7 @@ def fingerprints() -> dict:
         res = jg.synthesize(obj, model, restarts=restarts, seed=3, strategy=strategy)
         runs = json.dumps(res.to_dict()["runs"]).encode()
         key = f"{name}-{fingers}-{mu}-{strategy}"
-        out[key] = (hashlib.sha256(runs).hexdigest()[:16]
-                    + f" meanQ={np.mean(res.opt.quality):.17g}")
+        out[key] = hashlib.sha256(runs).hexdigest()[:16] + f" meanQ={np.mean(res.opt.quality):.17g}"
         print(key, out[key], flush=True)
     return out
 

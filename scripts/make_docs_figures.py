@@ -31,21 +31,49 @@ def main():
     args = parser.parse_args()
     work = tempfile.mkdtemp()
     sweep = os.path.join(work, "sweep")
-    jaxgrasp("sweep", "--objects", "knight", "--model", "7:0", "--model", "4:0.2:8",
-             "--strategy", "best", "--seeds", "0:2", "--restarts", str(args.restarts),
-             "--out", sweep, "--no-progress")
+    jaxgrasp(
+        "sweep",
+        "--objects",
+        "knight",
+        "--model",
+        "7:0",
+        "--model",
+        "4:0.2:8",
+        "--strategy",
+        "best",
+        "--seeds",
+        "0:2",
+        "--restarts",
+        str(args.restarts),
+        "--out",
+        sweep,
+        "--no-progress",
+    )
     jaxgrasp("plot", sweep, "--out", os.path.join(work, "figures"))
     rows = pq.read_table(os.path.join(sweep, "restarts.parquet")).to_pylist()
     frictional = [r for r in rows if r["mu"] > 0 and r["found"]]
     median = sorted(frictional, key=lambda r: r["q_final"])[len(frictional) // 2]
     result = os.path.join(sweep, "cells", median["cell"] + ".json")
-    jaxgrasp("show", result, "--restart", str(median["restart"]), "--out", os.path.join(work, "grasp.png"))
+    jaxgrasp(
+        "show",
+        result,
+        "--restart",
+        str(median["restart"]),
+        "--out",
+        os.path.join(work, "grasp.png"),
+    )
     os.makedirs(DOCS, exist_ok=True)
-    shutil.copy(os.path.join(work, "figures", "initial_vs_final.png"), os.path.join(DOCS, "initial_vs_final.png"))
+    shutil.copy(
+        os.path.join(work, "figures", "initial_vs_final.png"),
+        os.path.join(DOCS, "initial_vs_final.png"),
+    )
     shutil.copy(os.path.join(work, "grasp.png"), os.path.join(DOCS, "grasp.png"))
     q0 = np.array([r["q_initial"] for r in frictional])
-    print(f"wrote docs/initial_vs_final.png and docs/grasp.png "
-          f"(frictional mean quality {q0.mean():.3g} -> {np.mean([r['q_final'] for r in frictional]):.3g})")
+    print(
+        f"wrote docs/initial_vs_final.png and docs/grasp.png "
+        f"(frictional mean quality {q0.mean():.3g} -> "
+        f"{np.mean([r['q_final'] for r in frictional]):.3g})"
+    )
     shutil.rmtree(work)
 
 

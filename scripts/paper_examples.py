@@ -16,12 +16,33 @@ import jaxgrasp as jg
 
 # (object, fingers, mu, cone_edges) -> the paper's figures, None where it gives none.
 PAPER = {
-    ("box", 7, 0.0, 8): dict(q0=0.025, q1=0.227, factor=9.0, it1="2 (one run)", it2="21 (one run)",
-                            fc="22 more (one run)", time="0.13 s + 16.8 s"),
-    ("knight", 7, 0.0, 8): dict(q0=0.0052, q1=0.067, factor=12.9, it1="0 (one run)", it2="35 (one run)",
-                               fc="49 more (one run)", time="0.2 s + 31.6 s"),
-    ("knight", 4, 0.2, 8): dict(q0=0.015, q1=0.04, factor=2.8, it1="1 (one run)", it2="16 (one run)",
-                               fc="16 (one run)", time="11 s + 13 min"),
+    ("box", 7, 0.0, 8): dict(
+        q0=0.025,
+        q1=0.227,
+        factor=9.0,
+        it1="2 (one run)",
+        it2="21 (one run)",
+        fc="22 more (one run)",
+        time="0.13 s + 16.8 s",
+    ),
+    ("knight", 7, 0.0, 8): dict(
+        q0=0.0052,
+        q1=0.067,
+        factor=12.9,
+        it1="0 (one run)",
+        it2="35 (one run)",
+        fc="49 more (one run)",
+        time="0.2 s + 31.6 s",
+    ),
+    ("knight", 4, 0.2, 8): dict(
+        q0=0.015,
+        q1=0.04,
+        factor=2.8,
+        it1="1 (one run)",
+        it2="16 (one run)",
+        fc="16 (one run)",
+        time="11 s + 13 min",
+    ),
     ("box", 4, 0.2, 8): None,
 }
 
@@ -41,9 +62,11 @@ def main():
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="also write each example's result file here")
     args = parser.parse_args()
-    rows = ["| example | source | FC found | mean Q initial → final | mean improvement factor "
-            "| Alg. 1 iterations | Alg. 1 FC grasps | Alg. 2 iterations | time per restart |",
-            "|---|---|---|---|---|---|---|---|---|"]
+    rows = [
+        "| example | source | FC found | mean Q initial → final | mean improvement factor "
+        "| Alg. 1 iterations | Alg. 1 FC grasps | Alg. 2 iterations | time per restart |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for key, paper in PAPER.items():
         name, fingers, mu, m = key
         label = f"{name}, {fingers} fingers, " + (f"μ = {mu:g}, m = {m}" if mu else "frictionless")
@@ -51,13 +74,17 @@ def main():
         r = run(name, fingers, mu, m, args.restarts, args.seed, args.out)
         print(f"{label}: done in {time.perf_counter() - start:.1f} s", flush=True)
         if paper:
-            rows.append(f"| {label} | paper (Matlab, 50 runs) | — | {paper['q0']:.3g} → {paper['q1']:.3g} "
-                        f"| {paper['factor']:.3g} | {paper['it1']} | {paper['fc']} | {paper['it2']} "
-                        f"| {paper['time']} |")
-        rows.append(f"| {label} | jaxgrasp ({args.restarts} restarts) | {r.found}/{r.restarts} "
-                    f"| {r.q_initial_mean:.3g} → {r.q_final_mean:.3g} | {r.factor_mean:.3g} "
-                    f"| {r.alg1_iterations:.2f} | {r.fc_grasps:.1f} | {r.alg2_iterations:.1f} "
-                    f"| {1e3 * r.seconds_per_restart:.1f} ms (compile {r.compile_s:.1f} s) |")
+            rows.append(
+                f"| {label} | paper (Matlab, 50 runs) | — | {paper['q0']:.3g} → {paper['q1']:.3g} "
+                f"| {paper['factor']:.3g} | {paper['it1']} | {paper['fc']} | {paper['it2']} "
+                f"| {paper['time']} |"
+            )
+        rows.append(
+            f"| {label} | jaxgrasp ({args.restarts} restarts) | {r.found}/{r.restarts} "
+            f"| {r.q_initial_mean:.3g} → {r.q_final_mean:.3g} | {r.factor_mean:.3g} "
+            f"| {r.alg1_iterations:.2f} | {r.fc_grasps:.1f} | {r.alg2_iterations:.1f} "
+            f"| {1e3 * r.seconds_per_restart:.1f} ms (compile {r.compile_s:.1f} s) |"
+        )
     print("\n".join(rows))
 
 

@@ -10,8 +10,10 @@ import jaxgrasp as jg
 # The repository's meshes (sources and licences in data/README.md), never a path outside it.
 MESHES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "data", "meshes")
 ORIGINAL_KNIGHT = os.path.join(MESHES, "knight", "staunton_knight_original.stl")
-YCB = {name: os.path.join(MESHES, "ycb", name, "textured.obj")
-       for name in ("003_cracker_box", "011_banana", "025_mug", "035_power_drill")}
+YCB = {
+    name: os.path.join(MESHES, "ycb", name, "textured.obj")
+    for name in ("003_cracker_box", "011_banana", "025_mug", "035_power_drill")
+}
 
 
 @pytest.fixture(scope="session")

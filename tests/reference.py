@@ -1,15 +1,16 @@
 """Independent NumPy/SciPy reference for the grasp computations of jaxgrasp.
 
 Nothing here imports jaxgrasp. The reference is deliberately plain: Qhull (scipy.spatial.ConvexHull)
-for the largest-ball quality and the facets of CH(W), an LP (scipy.optimize.linprog, HiGHS) for force
-closure, and brute force for the neighbourhood of Algorithm 2 (Roa & Suárez 2007). Conventions follow
-ALGORITHMS.md: wrenches w = (f, (p - c) x f / rho) in R^6, normals point into the object.
+for the largest-ball quality and the facets of CH(W), an LP (scipy.optimize.linprog, HiGHS) for
+force closure, and brute force for the neighbourhood of Algorithm 2 (Roa & Suárez 2007). Conventions
+follow ALGORITHMS.md: wrenches w = (f, (p - c) x f / rho) in R^6, normals point into the object.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from scipy.optimize import linprog
@@ -34,7 +35,8 @@ def ref_wrenches(points, edges, center, rho):
       rho: torque scale (> 0).
 
     Returns:
-      (n * m, 6) wrenches (e, (p - c) x e / rho), contact-major (row i * m + j is edge j of contact i).
+      (n * m, 6) wrenches (e, (p - c) x e / rho), contact-major: row i * m + j is edge j of
+      contact i.
     """
     points = np.asarray(points, float)
     edges = np.asarray(edges, float)
@@ -66,15 +68,17 @@ def ref_cone_edges(normals, mu, m):
       normals: (N, 3) inward unit normals.  mu: friction coefficient.  m: number of edges.
 
     Returns:
-      (N, m, 3) edges normalise(n + mu (cos t_j t1 + sin t_j t2)), t_j = 2 pi j / m; (N, 1, 3) if mu == 0.
+      (N, m, 3) edges normalise(n + mu (cos t_j t1 + sin t_j t2)), t_j = 2 pi j / m;
+      (N, 1, 3) if mu == 0.
     """
     normals = np.asarray(normals, float)
     if mu == 0:
         return normals[:, None, :].copy()
     t1, t2 = _tangent_basis(normals)
     th = 2 * np.pi * np.arange(m) / m
-    e = normals[:, None, :] + mu * (np.cos(th)[None, :, None] * t1[:, None, :]
-                                    + np.sin(th)[None, :, None] * t2[:, None, :])
+    e = normals[:, None, :] + mu * (
+        np.cos(th)[None, :, None] * t1[:, None, :] + np.sin(th)[None, :, None] * t2[:, None, :]
+    )
     return e / np.linalg.norm(e, axis=-1, keepdims=True)
 
 
@@ -90,8 +94,8 @@ def _cone_edge_errors(normals, edges, mu):
     """Worst deviations of edges (k, m, 3) from the cone convention about normals (k, 3).
 
     Returns dict: 'unit' (max ||e| - 1|), 'angle' (max |angle(e, n) - atan(mu)|), 'spacing' (max
-    deviation of the signed angle between consecutive edges about n from +-2 pi / m, with one sign per
-    contact), 'm1' (0 when mu == 0 and m == 1, else inf for mu == 0).
+    deviation of the signed angle between consecutive edges about n from +-2 pi / m, with one sign
+    per contact), 'm1' (0 when mu == 0 and m == 1, else inf for mu == 0).
     """
     normals = np.asarray(normals, float)
     edges = np.asarray(edges, float)
@@ -118,8 +122,8 @@ def _cone_edge_errors(normals, edges, mu):
 
 def ref_cone_edges_ok(normals, edges, mu, atol=1e-9):
     """True when edges (k, m, 3) are unit, at angle atan(mu) from normals (k, 3), and evenly spaced
-    about each normal (consecutive edges 2 pi / m apart, in one consistent direction). For mu == 0 the
-    only edge (m = 1) must be the normal itself."""
+    about each normal (consecutive edges 2 pi / m apart, in one consistent direction). For
+    mu == 0 the only edge (m = 1) must be the normal itself."""
     err = _cone_edge_errors(normals, edges, mu)
     return all(v <= atol for v in err.values())
 
@@ -134,9 +138,9 @@ def _hull_planes(W):
     """Facet hyperplanes of CH(W), W (k, 6) full-dimensional.
 
     Returns (F, 7) rows (a, b) with |a| = 1 and a . w + b <= 0 for w in CH(W) (b = -distance of the
-    origin to the hyperplane when the origin is inside), or None if Qhull fails. Each Qhull simplex's
-    plane is recomputed from its six vertices by SVD (backward stable); degenerate simplices that
-    Qhull's triangulation produces keep Qhull's own equation.
+    origin to the hyperplane when the origin is inside), or None if Qhull fails. Each Qhull
+    simplex's plane is recomputed from its six vertices by SVD (backward stable); degenerate
+    simplices that Qhull's triangulation produces keep Qhull's own equation.
     """
     try:
         hull = ConvexHull(W)
@@ -199,7 +203,8 @@ def ref_force_closure_lp(W):
 
 
 def ref_in_hull_lp(W, x):
-    """True when x (6,) lies in CH(W), W (k, 6), by LP: lambda >= 0, sum lambda = 1, W^T lambda = x."""
+    """True when x (6,) lies in CH(W), W (k, 6), by LP: lambda >= 0, sum lambda = 1,
+    W^T lambda = x."""
     W = np.asarray(W, float)
     k = W.shape[0]
     A = np.vstack([W.T, np.ones((1, k))])
@@ -208,8 +213,8 @@ def ref_in_hull_lp(W, x):
 
 
 class Facet(NamedTuple):
-    """A facet of CH(W): vertices (v,) int indices into W; normal (6,) unit, outward; offset float with
-    normal . w + offset <= 0 on CH(W); distance = -offset (from the origin)."""
+    """A facet of CH(W): vertices (v,) int indices into W; normal (6,) unit, outward; offset float
+    with normal . w + offset <= 0 on CH(W); distance = -offset (from the origin)."""
 
     vertices: np.ndarray
     normal: np.ndarray
@@ -264,10 +269,10 @@ class NeighbourhoodBest(NamedTuple):
 def ref_neighbourhood_best(wrench_fn: Callable | np.ndarray, grasp, candidates, rtol=1e-9):
     """Brute force over the Algorithm-2 neighbourhood of a grasp.
 
-    For every facet F_Q of CH(W) within rtol of the nearest (ties: the union), the candidate points are
-    those of `candidates` (not in the grasp) with at least one primitive wrench strictly beyond F_Q's
-    hyperplane, away from the origin; a candidate grasp replaces one contact that contributes a vertex
-    to F_Q by one candidate point. Each candidate grasp is scored by ref_quality (Qhull).
+    For every facet F_Q of CH(W) within rtol of the nearest (ties: the union), the candidate points
+    are those of `candidates` (not in the grasp) with at least one primitive wrench strictly beyond
+    F_Q's hyperplane, away from the origin; a candidate grasp replaces one contact that contributes
+    a vertex to F_Q by one candidate point. Each candidate grasp is scored by ref_quality (Qhull).
 
     Args:
       wrench_fn: callable (k,) int -> (k, m, 6) primitive wrenches of those surface points, or an
@@ -330,9 +335,9 @@ def ref_best_single_swap(wrench_fn, grasp, candidates):
 def ellipsoid_object(n=150, seed=0, axes=(1.0, 0.7, 0.45), jitter=0.05):
     """Points on a triaxial ellipsoid with analytic inward normals, centre 0.
 
-    The points are a Fibonacci lattice on the sphere, each direction jittered by ~jitter rad at random
-    (so there is no symmetry), mapped radially onto the ellipsoid; the normal is the analytic one at
-    the point.
+    The points are a Fibonacci lattice on the sphere, each direction jittered by ~jitter rad at
+    random (so there is no symmetry), mapped radially onto the ellipsoid; the normal is the analytic
+    one at the point.
 
     Returns:
       points (n, 3), normals (n, 3) inward unit, center (3,) zeros.
@@ -352,8 +357,8 @@ def ellipsoid_object(n=150, seed=0, axes=(1.0, 0.7, 0.45), jitter=0.05):
 
 
 def subsample_knight(k=24):
-    """Every k-th triangle of the 4750-triangle knight: centroids, inward normals (-face_normals) and
-    the solid's centre of mass.
+    """Every k-th triangle of the 4750-triangle knight: centroids, inward normals (-face_normals)
+    and the solid's centre of mass.
 
     Returns:
       points (ceil(4750 / k), 3), normals (same, 3) inward unit, center (3,).

@@ -1,15 +1,13 @@
 """jaxgrasp against the independent NumPy/SciPy reference (tests/reference.py).
 
-Qualities are compared with Qhull's largest ball, force closure with an LP, Algorithm 1's C2 with the
-LP and with the closed-form cone coordinates, Algorithm 2's local optimality with a brute-force
+Qualities are compared with Qhull's largest ball, force closure with an LP, Algorithm 1's C2 with
+the LP and with the closed-form cone coordinates, Algorithm 2's local optimality with a brute-force
 search of the paper's neighbourhood; invariances under rigid motion, scaling and contact order.
 """
 
 import numpy as np
 import pytest
 import trimesh
-
-import jaxgrasp as jg
 from reference import (
     KNIGHT_STL,
     default_torque_scale,
@@ -21,6 +19,8 @@ from reference import (
     ref_wrenches,
     subsample_knight,
 )
+
+import jaxgrasp as jg
 
 QRTOL = 1e-9  # qualities agree to this relative tolerance
 
@@ -38,8 +38,9 @@ def table(obj, model):
 
 
 def assert_quality_close(actual, expected, what=""):
-    np.testing.assert_allclose(np.asarray(actual, float), np.asarray(expected, float),
-                               rtol=QRTOL, atol=1e-15, err_msg=what)
+    np.testing.assert_allclose(
+        np.asarray(actual, float), np.asarray(expected, float), rtol=QRTOL, atol=1e-15, err_msg=what
+    )
 
 
 def history_rows(opt):
@@ -124,8 +125,12 @@ def test_wrenches_quality_fc_on_random_grasps(knight, params):
     fc = np.asarray(jg.is_force_closure(knight, model, G))
     assert q.shape == fc.shape == (40,)
     for g, qg, fcg in zip(G, q, fc):
-        W = ref_wrenches(knight.points[g], jg.force_directions(knight, model, g), knight.center,
-                         knight.torque_scale)
+        W = ref_wrenches(
+            knight.points[g],
+            jg.force_directions(knight, model, g),
+            knight.center,
+            knight.torque_scale,
+        )
         np.testing.assert_allclose(jg.grasp_wrenches(knight, model, g), W, rtol=0, atol=1e-12)
         qr = ref_quality(W)
         if 0 < qr < 1e-9:
@@ -144,8 +149,11 @@ def test_batch_quality_on_fc_and_random_grasps(source, params):
     tab = table(obj, model)
     rng = np.random.default_rng(5)
     fc = jg.find_fc_grasps(obj, model, restarts=16 if model.simplex else 4, seed=0)
-    grasps = [np.append(fc.bases[r], c) for r in np.flatnonzero(fc.found)
-              for c in rng.choice(fc.completions[r], min(100, len(fc.completions[r])), replace=False)]
+    grasps = [
+        np.append(fc.bases[r], c)
+        for r in np.flatnonzero(fc.found)
+        for c in rng.choice(fc.completions[r], min(100, len(fc.completions[r])), replace=False)
+    ]
     grasps += [rng.choice(obj.n_points, model.fingers, replace=False) for _ in range(150)]
     grasps = np.array(grasps)
     q = jg.quality(obj, model, grasps)
@@ -218,7 +226,9 @@ def test_alg1_frictional_modes(knight):
     compared = 0
     for r in range(4):
         if fa.found[r] and fl.found[r] and set(fa.bases[r].tolist()) == set(fl.bases[r].tolist()):
-            assert set(fl.completions[r].tolist()) <= set(fa.completions[r].tolist()), f"restart {r}"
+            assert set(fl.completions[r].tolist()) <= set(fa.completions[r].tolist()), (
+                f"restart {r}"
+            )
             compared += 1
         if fl.found[r] and fl.iterations[r] == 0:  # the first S had an "all" completion
             assert fa.found[r] and fa.iterations[r] == 0
@@ -247,8 +257,10 @@ def test_alg1_three_frictional_fingers(ellipsoid):
     m = tab.shape[1]
     pairs = [(i, j) for i in range(m) for j in range(i + 1, m)]
     rng = np.random.default_rng(7)
-    res = {mode: jg.find_fc_grasps(ellipsoid, model, restarts=3, seed=0, mode=mode)
-           for mode in ("any", "all")}
+    res = {
+        mode: jg.find_fc_grasps(ellipsoid, model, restarts=3, seed=0, mode=mode)
+        for mode in ("any", "all")
+    }
     for mode, fc in res.items():
         assert fc.found.any(), (mode, fc.status)
         for r in np.flatnonzero(fc.found):
@@ -265,8 +277,9 @@ def test_alg1_three_frictional_fingers(ellipsoid):
                 assert any(ok) if mode == "any" else (ok and all(ok)), (mode, r, c, side, ok)
             if mode == "any":
                 for c in rng.choice(others, min(15, len(others)), replace=False):
-                    assert not any(ref_force_closure_lp(np.vstack([S_w, tab[c, [i, j]]]))
-                                   for i, j in pairs), f"{r}: point {c} completes S but is not in C2"
+                    assert not any(
+                        ref_force_closure_lp(np.vstack([S_w, tab[c, [i, j]]])) for i, j in pairs
+                    ), f"{r}: point {c} completes S but is not in C2"
     fa, fl = res["any"], res["all"]
     compared = 0
     for r in np.flatnonzero(fa.found & fl.found):
@@ -320,7 +333,8 @@ def test_alg2_local_optimum(request, name, params, source, strategy):
         nb = ref_neighbourhood_best(tab, opt.grasps[r], np.arange(N))
         assert_quality_close(nb.current, opt.quality[r])
         assert nb.quality <= opt.quality[r] * (1 + 1e-9), (
-            f"row {r}: neighbour {nb.grasp} has quality {nb.quality} > final {opt.quality[r]}")
+            f"row {r}: neighbour {nb.grasp} has quality {nb.quality} > final {opt.quality[r]}"
+        )
 
 
 @pytest.mark.parametrize("name,params,source", CASES, ids=CASE_IDS)
@@ -352,7 +366,11 @@ def _rotation(rng):
 
 def _fc_grasps(fc, per_restart=8):
     """(k, n) FC grasps: each restart's base with several of its completions."""
-    G = [np.r_[fc.bases[r], c] for r in np.flatnonzero(fc.found) for c in fc.completions[r][:per_restart]]
+    G = [
+        np.r_[fc.bases[r], c]
+        for r in np.flatnonzero(fc.found)
+        for c in fc.completions[r][:per_restart]
+    ]
     return np.array(G)
 
 

@@ -25,8 +25,9 @@ def cylinder_cloud(n=600, seed=0):
     normals = -np.column_stack([np.cos(t), np.sin(t), np.zeros(n)])
     caps = np.column_stack([0.5 * np.cos(t[:100]), 0.5 * np.sin(t[:100]), np.sign(z[:100])])
     cap_normals = np.column_stack([np.zeros((100, 2)), -np.sign(z[:100])])
-    return jg.GraspObject.from_points(np.vstack([side, caps]), np.vstack([normals, cap_normals]),
-                                      np.zeros(3))
+    return jg.GraspObject.from_points(
+        np.vstack([side, caps]), np.vstack([normals, cap_normals]), np.zeros(3)
+    )
 
 
 @pytest.mark.parametrize("make", [sphere_cloud, cylinder_cloud])
@@ -68,8 +69,9 @@ def test_search_ends_when_no_seven_contacts_work():
 @pytest.mark.parametrize("max_iter", [0, 1, 3])
 def test_never_runs_past_max_iter(max_iter):
     # On the box most first draws put every finger on the two large faces: C2 is empty.
-    fc = jg.find_fc_grasps(jg.load_object("box"), jg.ContactModel(7), restarts=32, seed=0,
-                           max_iter=max_iter)
+    fc = jg.find_fc_grasps(
+        jg.load_object("box"), jg.ContactModel(7), restarts=32, seed=0, max_iter=max_iter
+    )
     assert np.all(fc.iterations <= max_iter)
     assert set(fc.status) <= {"found", "max_iter"}
     assert np.all((fc.status == "max_iter") == ~fc.found)
@@ -113,9 +115,10 @@ def test_modes_on_two_finger_bases():
 def test_two_antipodal_frictional_contacts_span_all_of_their_hyperplane():
     """Two opposite contacts with friction: the origin is inside the hull of S within H0, so
     cone(S) has no facets and every contact with wrenches on both sides of H0 completes S."""
+    from reference import ref_force_closure_lp
+
     from jaxgrasp._src import alg1, hull
     from jaxgrasp._src.contact import object_wrenches
-    from reference import ref_force_closure_lp
 
     obj, model = jg.load_object("box"), jg.ContactModel(3, mu=0.5, cone_edges=8)
     top = np.flatnonzero(obj.normals[:, 2] < -0.99)
@@ -146,9 +149,11 @@ def test_initial_sets_are_uniform_and_distinct():
     with jax.enable_x64(True):
         keys = jax.random.split(jax.random.PRNGKey(1), 60_000)
         sets = np.asarray(jax.jit(jax.vmap(lambda k: alg1._initial_set(k, 5, 3)))(keys))
-    assert np.all((sets[:, 0] != sets[:, 1]) & (sets[:, 0] != sets[:, 2]) & (sets[:, 1] != sets[:, 2]))
+    assert np.all(
+        (sets[:, 0] != sets[:, 1]) & (sets[:, 0] != sets[:, 2]) & (sets[:, 1] != sets[:, 2])
+    )
     assert sets.min() == 0 and sets.max() == 4
     counts = np.bincount(sets[:, 0] * 25 + sets[:, 1] * 5 + sets[:, 2], minlength=125)
     observed = counts[counts > 0]
-    assert len(observed) == 60                      # 5 * 4 * 3 ordered choices
+    assert len(observed) == 60  # 5 * 4 * 3 ordered choices
     assert chisquare(observed).pvalue > 1e-4

@@ -21,7 +21,9 @@ def _same_fc(a, i, b, j):
 def test_restart_same_alone_in_batch_and_in_chunks(knight):
     model = jg.ContactModel(7)
     batch = jg.synthesize(knight, model, restarts=64, seed=5)
-    chunks = [jg.synthesize(knight, model, restarts=16, seed=5, first_restart=s) for s in (0, 16, 32, 48)]
+    chunks = [
+        jg.synthesize(knight, model, restarts=16, seed=5, first_restart=s) for s in (0, 16, 32, 48)
+    ]
     for i in (0, 17, 40, 63):
         alone = jg.synthesize(knight, model, restarts=1, seed=5, first_restart=i)
         chunk = chunks[i // 16]
@@ -49,6 +51,7 @@ def test_new_seed_does_not_recompile(knight, caplog):
     model = jg.ContactModel(7)
     jg.synthesize(knight, model, restarts=8, seed=0)
     import jax
+
     jax.config.update("jax_log_compiles", True)
     try:
         with caplog.at_level(logging.DEBUG):
@@ -60,7 +63,9 @@ def test_new_seed_does_not_recompile(knight, caplog):
     assert again.timing["compile_s"] == 0.0
 
 
-@pytest.mark.parametrize("fingers,mu", [(7, 0.0), (8, 0.0), (10, 0.0), (3, 0.5), (4, 0.2), (5, 0.2)])
+@pytest.mark.parametrize(
+    "fingers,mu", [(7, 0.0), (8, 0.0), (10, 0.0), (3, 0.5), (4, 0.2), (5, 0.2)]
+)
 def test_any_number_of_fingers_finds_and_improves(knight, fingers, mu):
     model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
     res = jg.synthesize(knight, model, restarts=2, seed=0, max_iter_opt=4 if mu else 200)
@@ -75,7 +80,9 @@ def test_initial_best_starts_from_the_best_completion(knight):
     res = jg.synthesize(knight, model, restarts=4, seed=3, initial="best")
     for r in range(4):
         options = completion_grasps(res.fc.bases[r], res.fc.completions[r])
-        assert res.opt.initial_quality[r] == pytest.approx(jg.quality(knight, model, options).max(), rel=1e-12)
+        assert res.opt.initial_quality[r] == pytest.approx(
+            jg.quality(knight, model, options).max(), rel=1e-12
+        )
 
 
 def test_result_file(tmp_path, knight):
@@ -85,7 +92,12 @@ def test_result_file(tmp_path, knight):
     res.save(path)
     doc = json.loads(path.read_text())
     assert doc["schema"] == "jaxgrasp.result/1"
-    assert doc["object"]["n_points"] == 4750 == len(doc["object"]["points"]) == len(doc["object"]["normals"])
+    assert (
+        doc["object"]["n_points"]
+        == 4750
+        == len(doc["object"]["points"])
+        == len(doc["object"]["normals"])
+    )
     assert doc["model"] == {"fingers": 4, "mu": 0.2, "cone_edges": 8}
     assert set(doc["timing"]) >= {"compile_s", "alg1_s", "alg2_s", "total_s"}
     assert [run["restart"] for run in doc["runs"]] == [0, 1]

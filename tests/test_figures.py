@@ -21,8 +21,9 @@ def results(knight, tmp_path_factory):
     """Two result files: 7 frictionless fingers, and 4 frictional ones (cone edges in the file)."""
     folder = tmp_path_factory.mktemp("results")
     plain = jg.synthesize(knight, jg.ContactModel(7), restarts=4, seed=0)
-    friction = jg.synthesize(knight, jg.ContactModel(4, mu=0.2, cone_edges=8), restarts=2, seed=0,
-                             max_iter_opt=3)
+    friction = jg.synthesize(
+        knight, jg.ContactModel(4, mu=0.2, cone_edges=8), restarts=2, seed=0, max_iter_opt=3
+    )
     plain.save(folder / "plain.json")
     friction.save(folder / "friction.json")
     return folder / "plain.json", folder / "friction.json"
@@ -34,17 +35,28 @@ def _rows(path, cell, strategy):
     model, rows = doc["model"], []
     for run in doc["runs"]:
         found = run["found"]
-        rows.append({"cell": cell, "object": doc["object"]["source"], "fingers": model["fingers"],
-                     "mu": float(model["mu"]), "cone_edges": model["cone_edges"],
-                     "strategy": strategy, "seed": 0, "restart": run["restart"], "found": found,
-                     "status": run["status"],
-                     "q_initial": run["initial"]["quality"] if found else float("nan"),
-                     "q_final": run["final"]["quality"] if found else float("nan"),
-                     "alg1_iterations": run["alg1"]["iterations"],
-                     "alg2_iterations": run["alg2"]["iterations"] if found else 0,
-                     "alg1_completions": run["alg1"]["fc_grasps"], "seconds": 0.01,
-                     "contacts_initial": run["initial"]["contacts"] if found else [],
-                     "contacts_final": run["final"]["contacts"] if found else []})
+        rows.append(
+            {
+                "cell": cell,
+                "object": doc["object"]["source"],
+                "fingers": model["fingers"],
+                "mu": float(model["mu"]),
+                "cone_edges": model["cone_edges"],
+                "strategy": strategy,
+                "seed": 0,
+                "restart": run["restart"],
+                "found": found,
+                "status": run["status"],
+                "q_initial": run["initial"]["quality"] if found else float("nan"),
+                "q_final": run["final"]["quality"] if found else float("nan"),
+                "alg1_iterations": run["alg1"]["iterations"],
+                "alg2_iterations": run["alg2"]["iterations"] if found else 0,
+                "alg1_completions": run["alg1"]["fc_grasps"],
+                "seconds": 0.01,
+                "contacts_initial": run["initial"]["contacts"] if found else [],
+                "contacts_final": run["final"]["contacts"] if found else [],
+            }
+        )
     return rows
 
 
@@ -71,8 +83,8 @@ def _check_png(path, min_kb=10):
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     assert len(data) > min_kb * 1024
     pixels = imread(path)[..., :3]
-    assert pixels.var() > 1e-3                                # not one flat colour
-    assert (pixels.mean(-1) < 0.9).mean() > 0.01              # something drawn on the white
+    assert pixels.var() > 1e-3  # not one flat colour
+    assert (pixels.mean(-1) < 0.9).mean() > 0.01  # something drawn on the white
 
 
 def _check_svg(path):
@@ -101,10 +113,11 @@ def test_plot_results_of_a_sweep(sweep_dir, tmp_path):
 def test_sweep_groups_and_histories(sweep_dir, results):
     table, histories = plots._load_source(str(sweep_dir))
     assert len(table["cell"]) == 6
-    assert {k[1:4] for k in histories} == {(7, 0.0, 8), (4, 0.2, 8)}   # fingers, mu, cone edges
+    assert {k[1:4] for k in histories} == {(7, 0.0, 8), (4, 0.2, 8)}  # fingers, mu, cone edges
     doc = json.loads(results[0].read_text())
-    assert histories[("knight", 7, 0.0, 8, "best")] == [r["alg2"]["history"] for r in doc["runs"]
-                                                         if r["found"]]
+    assert histories[("knight", 7, 0.0, 8, "best")] == [
+        r["alg2"]["history"] for r in doc["runs"] if r["found"]
+    ]
     labels = {plots._label(k, ["fingers", "mu", "cone_edges"]) for k in histories}
     assert labels == {"7 fingers, frictionless", "4 fingers, μ = 0.2, m = 8"}
 
@@ -129,8 +142,12 @@ def test_show_grasp(results, knight, tmp_path, kind):
 
 def test_show_grasp_svg_and_mesh_path(results, tmp_path):
     out = tmp_path / "grasp.svg"
-    jg.show_grasp(results[1], 0, out,
-                       object_mesh=pathlib.Path(jg.__file__).parent / "data" / "knight_4750.stl")
+    jg.show_grasp(
+        results[1],
+        0,
+        out,
+        object_mesh=pathlib.Path(jg.__file__).parent / "data" / "knight_4750.stl",
+    )
     _check_svg(out)
 
 
@@ -161,10 +178,18 @@ def _not_found(doc):
     run.update(found=False, status="exhausted")
 
 
-@pytest.mark.parametrize("case, message", [
-    ("missing", "cannot read"), ("not json", "not a JSON"), ("schema", "not a jaxgrasp.result/1"),
-    ("restart absent", "restart 99 is not in"), ("not found", "found no FC grasp"),
-    ("extension", "must end in .png or .svg"), ("no runs", "has no runs")])
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("missing", "cannot read"),
+        ("not json", "not a JSON"),
+        ("schema", "not a jaxgrasp.result/1"),
+        ("restart absent", "restart 99 is not in"),
+        ("not found", "found no FC grasp"),
+        ("extension", "must end in .png or .svg"),
+        ("no runs", "has no runs"),
+    ],
+)
 def test_show_grasp_bad_input(results, tmp_path, case, message):
     path, restart, out = results[0], 0, tmp_path / "g.png"
     if case == "missing":

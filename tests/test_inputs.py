@@ -7,11 +7,10 @@ import warnings
 import numpy as np
 import pytest
 import trimesh
-
-import jaxgrasp as jg
 from conftest import YCB
 from reference import KNIGHT_STL
 
+import jaxgrasp as jg
 
 
 def _bad_files(tmp_path):
@@ -23,11 +22,19 @@ def _bad_files(tmp_path):
     nan.write_text("v 0 0 0\nv 1 0 0\nv nan 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
     flat = tmp_path / "flat.obj"
     flat.write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n")
-    return {"missing": tmp_path / "missing.stl", "empty": empty, "not a mesh": text,
-            "NaN coordinates": nan, "no area": flat, "directory": tmp_path}
+    return {
+        "missing": tmp_path / "missing.stl",
+        "empty": empty,
+        "not a mesh": text,
+        "NaN coordinates": nan,
+        "no area": flat,
+        "directory": tmp_path,
+    }
 
 
-@pytest.mark.parametrize("case", ["missing", "empty", "not a mesh", "NaN coordinates", "no area", "directory"])
+@pytest.mark.parametrize(
+    "case", ["missing", "empty", "not a mesh", "NaN coordinates", "no area", "directory"]
+)
 def test_bad_files(tmp_path, case):
     with pytest.raises(jg.InputError):
         jg.load_object(_bad_files(tmp_path)[case])
@@ -49,9 +56,17 @@ def test_infinite_points_and_bad_clouds():
         jg.load_object(42)
 
 
-@pytest.mark.parametrize("kwargs", [dict(fingers=6), dict(fingers=2, mu=0.3), dict(mu=-0.1),
-                                    dict(mu=float("nan")), dict(fingers=4, mu=0.2, cone_edges=2),
-                                    dict(fingers=7.5)])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(fingers=6),
+        dict(fingers=2, mu=0.3),
+        dict(mu=-0.1),
+        dict(mu=float("nan")),
+        dict(fingers=4, mu=0.2, cone_edges=2),
+        dict(fingers=7.5),
+    ],
+)
 def test_bad_models(kwargs):
     with pytest.raises(jg.InputError):
         jg.ContactModel(**kwargs)
@@ -69,8 +84,16 @@ def test_bad_restarts(knight, restarts):
         jg.synthesize(knight, jg.ContactModel(7), restarts=restarts)
 
 
-@pytest.mark.parametrize("grasp", [[0, 1, 2, 3, 4, 5, 4750], [0, 1, 2, 3, 4, 5, -1],
-                                   [0, 1, 2, 3, 4, 5, 5], [0, 1, 2, 3, 4, 5], [0.5, 1, 2, 3, 4, 5, 6]])
+@pytest.mark.parametrize(
+    "grasp",
+    [
+        [0, 1, 2, 3, 4, 5, 4750],
+        [0, 1, 2, 3, 4, 5, -1],
+        [0, 1, 2, 3, 4, 5, 5],
+        [0, 1, 2, 3, 4, 5],
+        [0.5, 1, 2, 3, 4, 5, 6],
+    ],
+)
 def test_bad_contacts(knight, grasp):
     model = jg.ContactModel(7)
     with pytest.raises(jg.InputError):
@@ -129,7 +152,9 @@ def test_builtin_objects():
     assert knight.n_points == 4750 and knight.center_kind == "center of mass"
     mesh = trimesh.load(KNIGHT_STL)
     assert np.allclose(knight.center, mesh.center_mass)
-    assert knight.torque_scale == pytest.approx(np.linalg.norm(knight.points - knight.center, axis=1).max())
+    assert knight.torque_scale == pytest.approx(
+        np.linalg.norm(knight.points - knight.center, axis=1).max()
+    )
     assert np.allclose(np.linalg.norm(knight.normals, axis=1), 1)
     # outward face normals of a positive-volume mesh, reversed
     assert mesh.volume > 0 and np.allclose(knight.normals, -mesh.face_normals)
@@ -139,13 +164,21 @@ def _cli(*args):
     return subprocess.run([sys.executable, "-m", "jaxgrasp", *args], capture_output=True, text=True)
 
 
-@pytest.mark.parametrize("args", [
-    ["synth", "no/such/file.stl"], ["synth", "knight", "--fingers", "5"],
-    ["synth", "knight", "--mu", "-1"], ["synth", "knight", "--restarts", "0"],
-    ["synth", "knight", "--mu", "0.2", "--cone-edges", "2"], ["synth", "knight", "--center", "1,2"],
-    ["quality", "knight", "--contacts", "1,2,3,4,5,6,99999"], ["quality", "knight", "--contacts", "1,1,2,3,4,5,6"],
-    ["quality", "knight", "--contacts", "a,b"], ["synth", "box", "--torque-scale", "-2"],
-])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["synth", "no/such/file.stl"],
+        ["synth", "knight", "--fingers", "5"],
+        ["synth", "knight", "--mu", "-1"],
+        ["synth", "knight", "--restarts", "0"],
+        ["synth", "knight", "--mu", "0.2", "--cone-edges", "2"],
+        ["synth", "knight", "--center", "1,2"],
+        ["quality", "knight", "--contacts", "1,2,3,4,5,6,99999"],
+        ["quality", "knight", "--contacts", "1,1,2,3,4,5,6"],
+        ["quality", "knight", "--contacts", "a,b"],
+        ["synth", "box", "--torque-scale", "-2"],
+    ],
+)
 def test_cli_bad_input_is_one_line_and_status_2(args):
     run = _cli(*args)
     assert run.returncode == 2
@@ -166,6 +199,7 @@ def test_cli_synth_and_quality(tmp_path):
     assert run.returncode == 0, run.stderr
     assert "restarts with an FC grasp: 3/3" in run.stdout and "compile" in run.stdout
     import json
+
     final = json.loads(out.read_text())["runs"][0]["final"]
     run = _cli("quality", "box", "--contacts", ",".join(map(str, final["contacts"])))
     assert run.returncode == 0, run.stderr

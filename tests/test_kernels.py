@@ -10,14 +10,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from reference import ref_quality
 
 import jaxgrasp as jg
 from jaxgrasp._src import alg2, alg2_hull
-from jaxgrasp._src.tolerances import CLASSIFY_TOL
 from jaxgrasp._src.contact import object_wrenches
 from jaxgrasp._src.hull import closest_facet, hull
 from jaxgrasp._src.quality import simplex_facets
-from reference import ref_quality
+from jaxgrasp._src.tolerances import CLASSIFY_TOL
 
 
 def test_swap_qualities_match_qhull_of_each_swap(knight):
@@ -38,8 +38,9 @@ def test_swap_qualities_match_qhull_of_each_swap(knight):
             q2, vertex = jax.jit(alg2.swap_qualities)(a, b, jnp.asarray(w.T))
             q2, vertex = np.asarray(q2), np.asarray(vertex)
             beyond = np.flatnonzero(np.asarray(a[6]) @ w.T + float(b[6]) < -CLASSIFY_TOL)
-            sample = np.concatenate([rng.choice(beyond, 120, replace=False),
-                                     rng.choice(len(w), 40, replace=False)])
+            sample = np.concatenate(
+                [rng.choice(beyond, 120, replace=False), rng.choice(len(w), 40, replace=False)]
+            )
             for p in sample:
                 per_vertex = []
                 for j in range(6):
@@ -82,8 +83,9 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(knight, 
             candidates = np.flatnonzero(beyond)
             directions = alg2_hull._directions(table, grasp, facet_contacts, current)
             for threshold in (quality, 1.3 * quality):
-                bounds = alg2_hull.candidate_bounds(table_j, table[grasp], candidates,
-                                                    facet_contacts, directions, threshold)
+                bounds = alg2_hull.candidate_bounds(
+                    table_j, table[grasp], candidates, facet_contacts, directions, threshold
+                )
                 full = _support_bound(table[grasp], table[candidates], facet_contacts, directions)
                 above = full > threshold
                 assert above.sum() > 10
@@ -91,7 +93,9 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(knight, 
                 assert np.all(bounds[~above] <= threshold)
             # A valid bound: no candidate's quality is above it (the highest bounds, which the
             # optimiser tries, and some at random).
-            flat = np.concatenate([np.argsort(-full, axis=None)[:30], rng.integers(0, full.size, 20)])
+            flat = np.concatenate(
+                [np.argsort(-full, axis=None)[:30], rng.integers(0, full.size, 20)]
+            )
             qualities = []
             for c, col in zip(*np.unravel_index(flat, full.shape)):
                 trial = grasp.copy()
@@ -105,5 +109,7 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(knight, 
 def test_descending_is_a_stable_argsort(shape):
     rng = np.random.default_rng(shape[0])
     bounds = rng.integers(0, 50, shape).astype(float) / 7  # many exact ties
-    np.testing.assert_array_equal(np.fromiter(alg2_hull._descending(bounds), int),
-                                  np.argsort(-bounds, axis=None, kind="stable"))
+    np.testing.assert_array_equal(
+        np.fromiter(alg2_hull._descending(bounds), int),
+        np.argsort(-bounds, axis=None, kind="stable"),
+    )

@@ -9,8 +9,7 @@ nbformat = pytest.importorskip("nbformat")
 NOTEBOOKS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "notebooks")
 CELL_TIMEOUT_S = 600
 # Notebook -> modules it needs beyond the package and the test extras.
-NEEDS = {"01_paper_examples.ipynb": ("matplotlib",),
-         "02_explore.ipynb": ("matplotlib", "plotly")}
+NEEDS = {"01_paper_examples.ipynb": ("matplotlib",), "02_explore.ipynb": ("matplotlib", "plotly")}
 
 
 def _read(name):
@@ -40,14 +39,23 @@ def test_runs_in_quick_mode(name, monkeypatch):
     monkeypatch.setenv("JAXGRASP_NOTEBOOK_QUICK", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = _read(name)
-    client = nbclient.NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name="python3",
-                                     resources={"metadata": {"path": NOTEBOOKS}})
+    client = nbclient.NotebookClient(
+        nb,
+        timeout=CELL_TIMEOUT_S,
+        kernel_name="python3",
+        resources={"metadata": {"path": NOTEBOOKS}},
+    )
     try:
         client.execute()
     except nbclient.exceptions.CellExecutionError as err:
         pytest.fail(f"{name}: a cell failed:\n{err}")
-    errors = [(i, out) for i, cell in enumerate(nb.cells) if cell.cell_type == "code"
-              for out in cell.outputs if out.get("output_type") == "error"]
+    errors = [
+        (i, out)
+        for i, cell in enumerate(nb.cells)
+        if cell.cell_type == "code"
+        for out in cell.outputs
+        if out.get("output_type") == "error"
+    ]
     assert not errors, f"{name}: cell {errors[0][0]} raised {errors[0][1].get('ename')}"
     ran = [cell for cell in nb.cells if cell.cell_type == "code"]
     assert all(cell.execution_count is not None for cell in ran), f"{name}: a cell did not run"

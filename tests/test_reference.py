@@ -5,7 +5,6 @@ import itertools
 
 import numpy as np
 import pytest
-
 from reference import (
     contact_wrenches,
     ellipsoid_object,
@@ -226,7 +225,6 @@ def test_subsample_knight():
     assert len(full_p) == 4750 and np.allclose(full_p[::24], p) and np.allclose(full_n[::24], n)
     # inward: by the divergence theorem, sum_i area_i (n_i . p_i) = -3 * volume for inward normals
     import trimesh
-
     from reference import KNIGHT_STL
 
     mesh = trimesh.load(str(KNIGHT_STL), force="mesh")
@@ -247,8 +245,8 @@ def _fc_grasp(table, n, rng):
 
 @pytest.mark.parametrize("mu,m,n", [(0.0, 1, 7), (0.5, 4, 3)])
 def test_neighbourhood_misses_no_improving_swap(mu, m, n):
-    # A swap that keeps every vertex of F_Q, or brings no wrench beyond H_Q, leaves H_Q supporting the
-    # hull, so it cannot beat Q: the best improving single swap lies in the neighbourhood.
+    # A swap that keeps every vertex of F_Q, or brings no wrench beyond H_Q, leaves H_Q supporting
+    # the hull, so it cannot beat Q: the best improving single swap lies in the neighbourhood.
     p, nr, c = ellipsoid_object(40, seed=3)
     table = contact_wrenches(p, nr, c, 1.0, mu, m)
     rng = np.random.default_rng(6)

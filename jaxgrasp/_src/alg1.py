@@ -28,13 +28,25 @@ from jaxgrasp._src.contact import ContactModel, object_wrenches
 from jaxgrasp._src.errors import InputError
 from jaxgrasp._src.hull import cone_facets, spans_r6
 from jaxgrasp._src.objects import GraspObject
-from jaxgrasp._src.sizes import CLASSIFY_BLOCK, MASK_BUDGET, RESTART_CHUNK, bucket, pad_points
+from jaxgrasp._src.sizes import (
+    CLASSIFY_BLOCK,
+    MASK_BUDGET,
+    RESTART_CHUNK,
+    SUPPORT_BLOCK,
+    SUPPORT_DIRECTIONS,
+    bucket,
+    pad_points,
+)
 from jaxgrasp._src.tolerances import CLASSIFY_TOL
 
 # Status codes, one per restart (inside jit a restart reports, it does not raise).
 FOUND, EXHAUSTED, MAX_ITER, NO_FC_POSSIBLE = 0, 1, 2, 3
-STATUS_NAMES = {FOUND: "found", EXHAUSTED: "exhausted", MAX_ITER: "max_iter",
-                NO_FC_POSSIBLE: "no_fc_possible"}
+STATUS_NAMES = {
+    FOUND: "found",
+    EXHAUSTED: "exhausted",
+    MAX_ITER: "max_iter",
+    NO_FC_POSSIBLE: "no_fc_possible",
+}
 _RUNNING = -1
 MODES = ("any", "all")
 
@@ -84,8 +96,9 @@ def _initial_set(key, n_points, size):
     Draw i is uniform over the n_points - i unused indices: a uniform r in [0, n_points - i)
     steps past each earlier pick at or below it, in increasing order. jax.random.choice without
     replacement shuffles all n_points instead, which costs more than a whole restart."""
-    draws = jax.random.randint(_split(key)[0], (size,), 0, n_points - jnp.arange(size),
-                               dtype=jnp.int64)
+    draws = jax.random.randint(
+        _split(key)[0], (size,), 0, n_points - jnp.arange(size), dtype=jnp.int64
+    )
     picks = draws[:1]
     for i in range(1, size):
         r, earlier = draws[i], jnp.sort(picks)
@@ -108,11 +121,11 @@ def _replace_nearest(base, normal_wrenches, key, candidates):
 
 
 class _SimplexState(typing.NamedTuple):
-    base: jax.Array        # (6,) int
-    explored: jax.Array    # (N,) bool
-    c2: jax.Array          # (N,) bool
-    iteration: jax.Array   # () int
-    status: jax.Array      # () int
+    base: jax.Array  # (6,) int
+    explored: jax.Array  # (N,) bool
+    c2: jax.Array  # (N,) bool
+    iteration: jax.Array  # () int
+    status: jax.Array  # () int
 
 
 def _simplex_search(wrenches, n_points, key, max_iter, active=True):
@@ -123,18 +136,18 @@ def _simplex_search(wrenches, n_points, key, max_iter, active=True):
     n_padded = wrenches.shape[0]
     step_key = _split(key)[1]
 
-    wrenches_t = wrenches.T                                   # points on the minor axis
+    wrenches_t = wrenches.T  # points on the minor axis
 
     def classify(base):
-        s = wrenches[base]                                    # rows are the six wrenches
+        s = wrenches[base]  # rows are the six wrenches
         inv = jnp.linalg.inv(s)
-        ok = jnp.max(jnp.abs(s @ inv - jnp.eye(6))) < 1e-8   # S spans R^6
+        ok = jnp.max(jnp.abs(s @ inv - jnp.eye(6))) < 1e-8  # S spans R^6
         # Cone coordinates lam = w @ inv, one (N',) row per k, unrolled so that XLA makes one
         # loop over the points (a (N', 6) product and reductions over its rows are slower).
         lam = [sum(wrenches_t[i] * inv[i, k] for i in range(6)) for k in range(6)]
         in_s = jnp.zeros(n_padded, bool).at[base].set(True)
-        c1 = ok & functools.reduce(jnp.logical_and, [l > -CLASSIFY_TOL for l in lam])
-        c2 = ok & functools.reduce(jnp.logical_and, [l < -CLASSIFY_TOL for l in lam]) & ~in_s
+        c1 = ok & functools.reduce(jnp.logical_and, [x > -CLASSIFY_TOL for x in lam])
+        c2 = ok & functools.reduce(jnp.logical_and, [x < -CLASSIFY_TOL for x in lam]) & ~in_s
         return c1 | in_s, c2
 
     def body(state):
@@ -142,20 +155,37 @@ def _simplex_search(wrenches, n_points, key, max_iter, active=True):
         explored = state.explored | c1
         candidates = ~explored
         found = jnp.any(c2)
-        status = jnp.where(found, FOUND,
-                           jnp.where(~jnp.any(candidates), EXHAUSTED,
-                                     jnp.where(state.iteration >= max_iter, MAX_ITER, _RUNNING)))
+        status = jnp.where(
+            found,
+            FOUND,
+            jnp.where(
+                ~jnp.any(candidates),
+                EXHAUSTED,
+                jnp.where(state.iteration >= max_iter, MAX_ITER, _RUNNING),
+            ),
+        )
         # A cond, not a where: the random pick costs a uniform draw per point, and most
         # restarts end at their first classification.
-        base = jax.lax.cond(status == _RUNNING, lambda: _replace_nearest(
-            state.base, wrenches, jax.random.fold_in(step_key, state.iteration),
-            candidates[:n_points]), lambda: state.base)
+        base = jax.lax.cond(
+            status == _RUNNING,
+            lambda: _replace_nearest(
+                state.base,
+                wrenches,
+                jax.random.fold_in(step_key, state.iteration),
+                candidates[:n_points],
+            ),
+            lambda: state.base,
+        )
         iteration = state.iteration + (status == _RUNNING).astype(state.iteration.dtype)
         return _SimplexState(base, explored, c2, iteration, status.astype(state.status.dtype))
 
-    init = _SimplexState(_initial_set(key, n_points, 6), jnp.zeros(n_padded, bool),
-                         jnp.zeros(n_padded, bool), jnp.zeros((), jnp.int64),
-                         jnp.where(active, _RUNNING, MAX_ITER).astype(jnp.int64))
+    init = _SimplexState(
+        _initial_set(key, n_points, 6),
+        jnp.zeros(n_padded, bool),
+        jnp.zeros(n_padded, bool),
+        jnp.zeros((), jnp.int64),
+        jnp.where(active, _RUNNING, MAX_ITER).astype(jnp.int64),
+    )
     final = jax.lax.while_loop(lambda s: s.status == _RUNNING, body, init)
     return final.base, final.iteration, final.status, final.c2[:n_points]
 
@@ -164,9 +194,11 @@ def _simplex_search(wrenches, n_points, key, max_iter, active=True):
 def _simplex_chunk(max_iter, n_points, wrenches, keys, active):
     """Restarts one after another (lax.map): each stops as soon as it is done. Inactive rows
     (padding) stop at once."""
+
     def one(x):
         key, on = x
         return _simplex_search(wrenches, n_points, key, max_iter, on)
+
     return jax.lax.map(one, (keys, active))
 
 
@@ -191,11 +223,13 @@ def _classify_cone(wrenches, normals, base):
     Returns (c1, c2_any, c2_all), each (N,) bool over contacts: all wrenches in cone(S);
     any / all wrenches strictly in C2.
     """
+
     def classify(w):
         d = jnp.einsum("nmk,fk->nmf", w, normals)
         in_c2 = jnp.min(d, axis=-1) > CLASSIFY_TOL
         in_c1 = jnp.max(d, axis=-1) < CLASSIFY_TOL
         return jnp.all(in_c1, axis=1), jnp.any(in_c2, axis=1), jnp.all(in_c2, axis=1)
+
     return _by_point_blocks(classify, wrenches, base)
 
 
@@ -213,25 +247,29 @@ def _classify_flat_cone(wrenches, normals, u, base):
     Returns:
       (c1, c2_any, c2_all) as _classify_cone; c1 is S itself (nothing else is ruled out).
     """
+
     def classify(w):
-        side = w @ u                                                        # (B, m)
+        side = w @ u  # (B, m)
         pair = (side[:, :, None] > CLASSIFY_TOL) & (side[:, None, :] < -CLASSIFY_TOL)
-        z = (-side[:, None, :, None] * w[:, :, None, :]
-             + side[:, :, None, None] * w[:, None, :, :])                   # (B, m, m, 6)
+        z = (
+            -side[:, None, :, None] * w[:, :, None, :] + side[:, :, None, None] * w[:, None, :, :]
+        )  # (B, m, m, 6)
         d = jnp.einsum("nijk,fk->nijf", z, normals)
         scale = jnp.linalg.norm(z, axis=-1)
         in_c2 = jnp.min(d, axis=-1) > CLASSIFY_TOL * jnp.maximum(scale, 1e-300)
         any_c2 = jnp.any(pair & in_c2, axis=(1, 2))
         all_c2 = any_c2 & jnp.all(~pair | in_c2, axis=(1, 2))
         return jnp.zeros_like(any_c2), any_c2, all_c2
+
     return _by_point_blocks(classify, wrenches, base)
 
 
 _replace_jit = jax.jit(_replace_nearest)
 
 
-_initial_jit = jax.jit(lambda n_points, size, key: _initial_set(key, n_points, size),
-                       static_argnums=(0, 1))
+_initial_jit = jax.jit(
+    lambda n_points, size, key: _initial_set(key, n_points, size), static_argnums=(0, 1)
+)
 
 
 def classify_against_cone(table, base, mode, table_j=None):
@@ -249,20 +287,22 @@ def classify_against_cone(table, base, mode, table_j=None):
     facets = cone_facets(table[base].reshape(-1, 6))
     in_s = np.zeros(n_points, bool)
     in_s[base] = True
-    if facets is None:                          # S spans too little: C1 and C2 are empty
+    if facets is None:  # S spans too little: C1 and C2 are empty
         return in_s, np.zeros(n_points, bool)
     normals, u = facets
-    if len(normals) == 0 and u is None:         # S alone is FC: every point completes it
+    if len(normals) == 0 and u is None:  # S alone is FC: every point completes it
         return in_s, ~in_s
-    if len(normals) == 0:                       # cone(S) is all of H0: a contact completes S
-        side = table @ u                        # when it has wrenches strictly on both sides
+    if len(normals) == 0:  # cone(S) is all of H0: a contact completes S
+        side = table @ u  # when it has wrenches strictly on both sides
         both = np.any(side > CLASSIFY_TOL, axis=1) & np.any(side < -CLASSIFY_TOL, axis=1)
         return in_s, both & ~in_s
     padded = jnp.asarray(np.resize(normals, (bucket(len(normals)), 6)))
     if u is None:
         out = compilation.run(_classify_cone, table_j, padded, jnp.asarray(base))
     else:
-        out = compilation.run(_classify_flat_cone, table_j, padded, jnp.asarray(u), jnp.asarray(base))
+        out = compilation.run(
+            _classify_flat_cone, table_j, padded, jnp.asarray(u), jnp.asarray(base)
+        )
     c1, c2_any, c2_all = (np.asarray(x) for x in out)
     return c1, c2_any if mode == "any" else c2_all
 
@@ -284,8 +324,15 @@ def _cone_search(table, normal_wrenches, key, size, mode, max_iter):
             return base, c2, iteration, EXHAUSTED
         if iteration >= max_iter:
             return base, c2, iteration, MAX_ITER
-        base = np.asarray(compilation.run(_replace_jit, jnp.asarray(base), normal_wrenches,
-                                   jax.random.fold_in(step_key, iteration), jnp.asarray(~explored)))
+        base = np.asarray(
+            compilation.run(
+                _replace_jit,
+                jnp.asarray(base),
+                normal_wrenches,
+                jax.random.fold_in(step_key, iteration),
+                jnp.asarray(~explored),
+            )
+        )
         iteration += 1
 
 
@@ -293,14 +340,47 @@ def fc_possible(table) -> bool:
     """Whether the origin is strictly inside the hull of all of Ω's wrenches (N, m, 6).
 
     Any FC grasp needs it. True exactly when the wrenches span R^6 and strictly positive weights
-    balance them. With λ = μ + t (μ >= 0), maximise t subject to W^T λ = 0, Σλ = 1 (HiGHS).
+    balance them (_balanced). The hull of a subset lies inside the hull of all, so the LP first
+    runs on the support points of a few hundred fixed directions (hull vertices that surround
+    the origin when anything does), and on every wrench only when that small LP says no.
     """
     w = table.reshape(-1, 6)
     if not spans_r6(w):
         return False
+    support = _support_points(w, _SUPPORT_DIRECTIONS)
+    return (len(support) > 6 and _balanced(w[support])) or _balanced(w)
+
+
+def _support_points(w, directions):
+    """Indices of the wrenches w (k, 6) that maximise d·w for each of the (D, 6) directions,
+    in blocks of wrenches so that the (D, block) products stay small."""
+    best = np.full(len(directions), -np.inf)
+    index = np.zeros(len(directions), np.int64)
+    for start in range(0, len(w), SUPPORT_BLOCK):
+        values = directions @ w[start : start + SUPPORT_BLOCK].T  # (D, block)
+        top = np.argmax(values, axis=1)
+        value = values[np.arange(len(directions)), top]
+        better = value > best
+        best[better], index[better] = value[better], start + top[better]
+    return np.unique(index)
+
+
+def _fixed_directions(count, seed=0):
+    """(count, 6) unit directions: the 12 signed axes, then seeded random ones."""
+    axes = np.concatenate([np.eye(6), -np.eye(6)])
+    rest = np.random.default_rng(seed).normal(size=(count - len(axes), 6))
+    return np.concatenate([axes, rest / np.linalg.norm(rest, axis=1, keepdims=True)])
+
+
+_SUPPORT_DIRECTIONS = _fixed_directions(SUPPORT_DIRECTIONS)
+
+
+def _balanced(w) -> bool:
+    """Whether strictly positive weights on the (k, 6) wrenches w sum them to zero: with
+    λ = μ + t (μ >= 0), maximise t subject to W^T λ = 0, Σλ = 1 (HiGHS)."""
     k = len(w)
     cost = np.zeros(k + 1)
-    cost[-1] = -1.0                                   # variables (μ_1..μ_k, t)
+    cost[-1] = -1.0  # variables (μ_1..μ_k, t)
     a_eq = np.zeros((7, k + 1))
     a_eq[:6, :k] = w.T
     a_eq[:6, k] = w.sum(axis=0)
@@ -308,8 +388,9 @@ def fc_possible(table) -> bool:
     a_eq[6, k] = k
     b_eq = np.zeros(7)
     b_eq[6] = 1.0
-    res = linprog(cost, A_eq=a_eq, b_eq=b_eq, bounds=[(0, None)] * k + [(None, None)],
-                  method="highs")
+    res = linprog(
+        cost, A_eq=a_eq, b_eq=b_eq, bounds=[(0, None)] * k + [(None, None)], method="highs"
+    )
     return bool(res.status == 0 and -res.fun > CLASSIFY_TOL / k)
 
 
@@ -326,8 +407,16 @@ def _fc_possible_cached(obj, model, table):
 
 
 @compilation.x64
-def find_fc_grasps(obj: GraspObject, model: ContactModel, *, restarts: int = 64, seed: int = 0,
-                   mode: str = "any", max_iter: int = 1000, first_restart: int = 0) -> FCResult:
+def find_fc_grasps(
+    obj: GraspObject,
+    model: ContactModel,
+    *,
+    restarts: int = 64,
+    seed: int = 0,
+    mode: str = "any",
+    max_iter: int = 1000,
+    first_restart: int = 0,
+) -> FCResult:
     """Algorithm 1 over many random restarts.
 
     Args:
@@ -375,9 +464,11 @@ def _simplex_restarts(table, keys, max_iter):
     parts, completions = [], []
     for start in range(0, len(keys), block):
         *part, c2 = batching.map_chunks(
-            lambda k, on: compilation.run(_simplex_chunk, wrenches, k, on,
-                                          static=(max_iter, n_points)),
-            np.asarray(keys[start:start + block]))
+            lambda k, on: compilation.run(
+                _simplex_chunk, wrenches, k, on, static=(max_iter, n_points)
+            ),
+            np.asarray(keys[start : start + block]),
+        )
         parts.append(part)
         completions += [np.flatnonzero(row) for row in c2]
     base, iterations, status = (np.concatenate(x) for x in zip(*parts))
@@ -388,7 +479,8 @@ def _cone_restarts(table, keys, size, mode, max_iter):
     """Every other model: one host loop per restart (Qhull per iteration), on every core."""
     normal_wrenches = jnp.asarray(table.mean(axis=1))
     runs = batching.thread_map(
-        lambda key: _cone_search(table, normal_wrenches, key, size, mode, max_iter), keys)
+        lambda key: _cone_search(table, normal_wrenches, key, size, mode, max_iter), keys
+    )
     base, c2, iterations, status = (np.array(x) for x in zip(*runs))
     return base, [np.flatnonzero(row) for row in c2], iterations, status
 
@@ -401,12 +493,22 @@ def _assemble(base, completions, iterations, status, keys):
     for r in np.flatnonzero(found):
         pick = np.random.default_rng(key_words[r]).integers(len(completions[r]))
         grasps[r] = np.append(base[r], completions[r][pick])
-    return FCResult(found, grasps, base.astype(np.int64), completions,
-                    iterations.astype(np.int64), np.array([STATUS_NAMES[int(s)] for s in status]))
+    return FCResult(
+        found,
+        grasps,
+        base.astype(np.int64),
+        completions,
+        iterations.astype(np.int64),
+        np.array([STATUS_NAMES[int(s)] for s in status]),
+    )
 
 
 def _nothing(restarts, n):
-    return FCResult(np.zeros(restarts, bool), np.full((restarts, n), -1, np.int64),
-                    np.full((restarts, n - 1), -1, np.int64),
-                    [np.zeros(0, np.int64) for _ in range(restarts)], np.zeros(restarts, np.int64),
-                    np.array([STATUS_NAMES[NO_FC_POSSIBLE]] * restarts))
+    return FCResult(
+        np.zeros(restarts, bool),
+        np.full((restarts, n), -1, np.int64),
+        np.full((restarts, n - 1), -1, np.int64),
+        [np.zeros(0, np.int64) for _ in range(restarts)],
+        np.zeros(restarts, np.int64),
+        np.array([STATUS_NAMES[NO_FC_POSSIBLE]] * restarts),
+    )

@@ -98,11 +98,15 @@ def swap_qualities(a, b, columns):
     # The grasp's own vertices have β_q = 0 or 1 and are never beyond F_Q, nor is the zero
     # padding of sizes.pad_points (β_q = b_q > 0). β_j ≈ 0 would make the new M singular.
     fc = (beta[6] < -CLASSIFY_TOL) & (beta_j > CLASSIFY_TOL)
-    num, den = bj * bj, gj                                          # the facet opposite w
+    num, den = bj * bj, gj  # the facet opposite w
     for k in range(7):
         offset = b[k] * beta_j - beta[k] * bj
-        d2 = jnp.maximum(gj * beta[k] * beta[k] - 2 * pick(gram[:6, k]) * beta_j * beta[k]
-                         + g[k] * beta_j * beta_j, 1e-300)
+        d2 = jnp.maximum(
+            gj * beta[k] * beta[k]
+            - 2 * pick(gram[:6, k]) * beta_j * beta[k]
+            + g[k] * beta_j * beta_j,
+            1e-300,
+        )
         n2 = offset * offset
         smaller = n2 * den < num * d2
         if k < 6:  # facet k of the new simplex, unless k is the vertex replaced
@@ -112,15 +116,15 @@ def swap_qualities(a, b, columns):
             fc &= offset > 0
         num, den = jnp.where(smaller, n2, num), jnp.where(smaller, d2, den)
     q2 = jnp.where(fc, num, 0.0) / den  # fc inside the division: XLA then fuses all of it
-    return jnp.where(q2 > FC_TOL ** 2, q2, 0.0), vertex
+    return jnp.where(q2 > FC_TOL**2, q2, 0.0), vertex
 
 
 class _State(typing.NamedTuple):
-    grasp: jax.Array      # (7,) int
-    quality: jax.Array    # ()
+    grasp: jax.Array  # (7,) int
+    quality: jax.Array  # ()
     iteration: jax.Array  # () int
-    done: jax.Array       # () bool
-    history: jax.Array    # (max_iter + 1,)
+    done: jax.Array  # () bool
+    history: jax.Array  # (max_iter + 1,)
 
 
 def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
@@ -146,7 +150,9 @@ def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
         band = jnp.where(first, 0.0, jnp.max(best) * (1 - 2 * TIE_RTOL))
         tied = (best > floor) & (best >= band)
         point = jnp.argmax(tied)
-        improved = tied[point]
+        # A contact never replaces itself: in a badly conditioned simplex rounding can put the
+        # grasp's own point beyond F_Q, and such a "swap" would change nothing, max_iter times.
+        improved = tied[point] & ~jnp.any(state.grasp == point)
         _, vertex = swap_qualities(a, b, jax.lax.dynamic_slice_in_dim(wrenches_t, point, 1, 1))
         column = order[vertex[0]]
         grasp = jnp.where(improved, state.grasp.at[column].set(point), state.grasp)
@@ -169,13 +175,15 @@ def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
 def _simplex_chunk(first, max_iter, wrenches_t, grasps, active):
     """A chunk of restarts one after another (lax.map), not vmapped: each stops at its own
     optimum instead of iterating until the slowest of the batch is done."""
-    return jax.lax.map(lambda x: _simplex_optimize(wrenches_t, x[0], x[1], first, max_iter),
-                       (grasps, active))
+    return jax.lax.map(
+        lambda x: _simplex_optimize(wrenches_t, x[0], x[1], first, max_iter), (grasps, active)
+    )
 
 
 @compilation.x64
-def optimize(obj: GraspObject, model: ContactModel, grasps, *, strategy: str = "best",
-             max_iter: int = 200) -> OptResult:
+def optimize(
+    obj: GraspObject, model: ContactModel, grasps, *, strategy: str = "best", max_iter: int = 200
+) -> OptResult:
     """Algorithm 2 from each initial grasp.
 
     Args:
@@ -209,15 +217,25 @@ def optimize(obj: GraspObject, model: ContactModel, grasps, *, strategy: str = "
             histories[r] = history
     quality = np.zeros(len(g))
     quality[live] = grasp_qualities(obj, model, finals[live], table)
+    if model.simplex and len(live):
+        # The kernel's own qualities come from a 7x7 inverse; the reported initial and final
+        # ones from the quality kernel, as jg.quality gives them, so that a grasp no swap
+        # improved keeps exactly its quality.
+        for r, q in zip(live, grasp_qualities(obj, model, g[live], table)):
+            histories[r][0] = q
     return _assemble(finals, quality, histories, np.shape(grasps))
 
 
 def _simplex_restarts(table, grasps, first, max_iter):
     """Seven frictionless fingers: every restart in the JAX loop, in chunks on every core."""
     wrenches_t = jnp.asarray(pad_points(np.ascontiguousarray(table[:, 0, :].T)))
-    finals = batching.map_chunks(lambda rows, active: compilation.run(
-        _simplex_chunk, wrenches_t, rows, active, static=(first, max_iter)), grasps)
-    histories = [h[:k + 1] for h, k in zip(finals.history, finals.iteration)]
+    finals = batching.map_chunks(
+        lambda rows, active: compilation.run(
+            _simplex_chunk, wrenches_t, rows, active, static=(first, max_iter)
+        ),
+        grasps,
+    )
+    histories = [h[: k + 1].copy() for h, k in zip(finals.history, finals.iteration)]
     return finals.grasp, histories
 
 
@@ -227,7 +245,8 @@ def _hull_restarts(table, grasps, first, max_iter):
 
     table_j = jnp.asarray(table)
     runs = batching.thread_map(
-        lambda grasp: hull_optimize(table, grasp, first, max_iter, table_j), grasps)
+        lambda grasp: hull_optimize(table, grasp, first, max_iter, table_j), grasps
+    )
     return np.array([grasp for grasp, _ in runs]), [history for _, history in runs]
 
 
@@ -239,8 +258,13 @@ def _assemble(finals, quality, histories, shape):
     width = max((len(h) for h in histories), default=1)
     padded = np.full((len(finals), width), np.nan)
     for r, h in enumerate(histories):
-        padded[r, :len(h)] = h
+        padded[r, : len(h)] = h
         padded[r, len(h) - 1] = quality[r]
     lead = shape[:-1]
-    return OptResult(finals.reshape(shape), quality.reshape(lead), initial.reshape(lead),
-                     iterations.reshape(lead), padded.reshape(lead + (width,)))
+    return OptResult(
+        finals.reshape(shape),
+        quality.reshape(lead),
+        initial.reshape(lead),
+        iterations.reshape(lead),
+        padded.reshape(lead + (width,)),
+    )

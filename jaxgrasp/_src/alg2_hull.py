@@ -17,9 +17,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxgrasp._src import compilation
-from jaxgrasp._src.tolerances import CLASSIFY_TOL, IMPROVE_RTOL, SCREEN_RTOL
 from jaxgrasp._src.hull import ball_radius, closest_facet, estimate_hull, hull
 from jaxgrasp._src.sizes import BOUND_BLOCK, BOUND_CALL, BOUND_FIRST_PASS, bucket
+from jaxgrasp._src.tolerances import CLASSIFY_TOL, IMPROVE_RTOL, SCREEN_RTOL
 
 
 def _directions(table, grasp, facet_contacts, current_hull, cache=None):
@@ -53,7 +53,7 @@ def _directions(table, grasp, facet_contacts, current_hull, cache=None):
 def _rest_support(own, directions, facet_contacts):
     """(J, U) rest_j(u): the support of the grasp's (n, m, 6) wrenches without contact
     facet_contacts[j], on (U, 6) directions."""
-    support = np.max(own @ directions.T, axis=1)                                  # (n, U)
+    support = np.max(own @ directions.T, axis=1)  # (n, U)
     return np.stack([np.max(np.delete(support, j, axis=0), axis=0) for j in facet_contacts])
 
 
@@ -68,9 +68,11 @@ def _bounds_kernel(table, candidates, directions, rest):
       (BOUND_CALL, J) bounds. Blocks of candidates keep the (C, m, U) products out of memory
       (for thousands of candidates and directions they would take a large share of memory).
     """
+
     def block(idx):
         support = jnp.max(jnp.einsum("cmk,uk->cmu", table[idx], directions), axis=1)  # (B, U)
-        return jnp.min(jnp.maximum(rest[None, :, :], support[:, None, :]), axis=-1)   # (B, J)
+        return jnp.min(jnp.maximum(rest[None, :, :], support[:, None, :]), axis=-1)  # (B, J)
+
     return jax.lax.map(block, candidates.reshape(-1, BOUND_BLOCK)).reshape(-1, rest.shape[0])
 
 
@@ -84,8 +86,10 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers):
     rest = jnp.asarray(np.resize(np.resize(rest.T, (u, n_rest)).T, (fingers, u)))
     c = -(-len(candidates) // BOUND_CALL) * BOUND_CALL
     calls = np.resize(candidates, c).reshape(-1, BOUND_CALL)
-    out = [compilation.run(_bounds_kernel, table_j, jnp.asarray(idx), padded, rest) for idx in calls]
-    return np.concatenate([np.asarray(o) for o in out])[:len(candidates), :n_rest]
+    out = [
+        compilation.run(_bounds_kernel, table_j, jnp.asarray(idx), padded, rest) for idx in calls
+    ]
+    return np.concatenate([np.asarray(o) for o in out])[: len(candidates), :n_rest]
 
 
 def candidate_bounds(table_j, own, candidates, facet_contacts, directions, threshold):
@@ -126,25 +130,26 @@ class _Cuts:
     """
 
     def __init__(self, own, facet_contacts):
-        self.own = own                                                 # (n, m, 6)
+        self.own = own  # (n, m, 6)
         self.facet_contacts = facet_contacts
         self.directions = np.zeros((0, 6))
-        self.rest = np.zeros((len(facet_contacts), 0))                 # (J, K)
+        self.rest = np.zeros((len(facet_contacts), 0))  # (J, K)
 
     def add(self, equations, best_q):
-        near = equations[-equations[:, -1] <= best_q]                  # facets that cut the ball
+        near = equations[-equations[:, -1] <= best_q]  # facets that cut the ball
         if len(near) == 0:
             return
-        near = near[:, :6]                                             # (K, 6)
+        near = near[:, :6]  # (K, 6)
         self.directions = np.concatenate([self.directions, near])
         self.rest = np.concatenate(
-            [self.rest, _rest_support(self.own, near, self.facet_contacts)], axis=1)
+            [self.rest, _rest_support(self.own, near, self.facet_contacts)], axis=1
+        )
 
     def bound(self, wrenches, col):
         """The cut bound on replacing contact facet_contacts[col] by a point's (m, 6) wrenches."""
         if len(self.directions) == 0:
             return np.inf
-        support = np.max(wrenches @ self.directions.T, axis=0)        # (K,)
+        support = np.max(wrenches @ self.directions.T, axis=0)  # (K,)
         return float(np.min(np.maximum(self.rest[col], support)))
 
 
@@ -154,8 +159,8 @@ def _descending(bounds):
     first and the rest only if it gets that far."""
     flat = bounds.ravel()
     head = min(len(flat), 256)
-    level = np.partition(flat, len(flat) - head)[len(flat) - head]   # the head-th largest
-    for part in (flat >= level, flat < level):                         # ties stay in index order
+    level = np.partition(flat, len(flat) - head)[len(flat) - head]  # the head-th largest
+    for part in (flat >= level, flat < level):  # ties stay in index order
         idx = np.flatnonzero(part)
         yield from idx[np.argsort(-flat[idx], kind="stable")]
 
@@ -185,7 +190,7 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
     history, rest_hulls = [quality], {}
     while quality > 0 and len(history) <= max_iter:
         plane, facet_contacts = closest_facet(current, edges)
-        beyond = np.max(table @ plane[:6] + plane[6], axis=1) > CLASSIFY_TOL   # Ω_C
+        beyond = np.max(table @ plane[:6] + plane[6], axis=1) > CLASSIFY_TOL  # Ω_C
         beyond[grasp] = False
         candidates = np.flatnonzero(beyond)
         if len(candidates) == 0:
@@ -199,14 +204,16 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
         for flat in _descending(bounds):
             c, col = divmod(int(flat), len(facet_contacts))
             if bounds[c, col] <= best_q:
-                break                          # no remaining bound can win
+                break  # no remaining bound can win
             if cuts.bound(candidate_wrenches[c], col) <= best_q * (1 - SCREEN_RTOL):
-                continue                       # a facet of an earlier candidate rules it out
+                continue  # a facet of an earlier candidate rules it out
             trial = grasp.copy()
             trial[facet_contacts[col]] = candidates[c]
             wrenches = table[trial].reshape(-1, 6)
-            estimate = _screen(wrenches)       # most candidates lose: screen first
-            if estimate is not None and -np.max(estimate.equations[:, -1]) <= best_q * (1 - SCREEN_RTOL):
+            estimate = _screen(wrenches)  # most candidates lose: screen first
+            if estimate is not None and -np.max(estimate.equations[:, -1]) <= best_q * (
+                1 - SCREEN_RTOL
+            ):
                 cuts.add(estimate.equations, best_q)
                 continue
             exact = hull(wrenches)

@@ -13,8 +13,9 @@ from jaxgrasp._src.sizes import RESTART_CHUNK
 
 # One thread per core: JAX releases the GIL while an executable runs, and so does Qhull for
 # much of its work, so the cores really work in parallel.
-WORKERS = max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-              else os.cpu_count() or 1)
+WORKERS = max(
+    1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+)
 
 
 def map_chunks(kernel, rows):
@@ -57,6 +58,8 @@ def thread_map(fn, items):
 
     if WORKERS == 1 or len(items) < 2:
         return [one(x) for x in items]
-    with threadpoolctl.threadpool_limits(limits=1, user_api="blas"), \
-            concurrent.futures.ThreadPoolExecutor(WORKERS) as pool:
+    with (
+        threadpoolctl.threadpool_limits(limits=1, user_api="blas"),
+        concurrent.futures.ThreadPoolExecutor(WORKERS) as pool,
+    ):
         return list(pool.map(one, items))

@@ -1,7 +1,7 @@
 """The `jaxgrasp` command: a thin layer over the library.
 
-  jaxgrasp synth MESH|NAME [--fingers 7 --mu 0 --cone-edges 8 --restarts 64 --seed 0 ...] --out result.json
-  jaxgrasp quality MESH|NAME --contacts i1,i2,... [--fingers ... --mu ... --cone-edges ...]
+  jaxgrasp synth FILE|NAME [--fingers 7 --mu 0 --cone-edges 8 --restarts 64 ...] --out result.json
+  jaxgrasp quality FILE|NAME --contacts i1,i2,... [--fingers ... --mu ... --cone-edges ...]
   jaxgrasp sweep [CONFIG.toml] [--objects ... --model F:MU[:M] ... --seeds 0:4] --out DIR
   jaxgrasp plot DIR_OR_RESULT --out FIGDIR
   jaxgrasp show RESULT --restart K --out grasp.png
@@ -38,46 +38,103 @@ def _ints(text, name):
 
 def _parser():
     parser = argparse.ArgumentParser(
-        prog="jaxgrasp", description="Force-closure grasps on discretised 3-D objects "
-                                     "(Roa & Suárez 2007, Algorithms 1 and 2).")
+        prog="jaxgrasp",
+        description="Force-closure grasps on discretised 3-D objects "
+        "(Roa & Suárez 2007, Algorithms 1 and 2).",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     def object_and_model(p, fingers_help):
-        p.add_argument("object", metavar="MESH|NAME",
-                       help="a mesh file (STL, OBJ, PLY, ...) or a built-in object: knight, box")
+        p.add_argument(
+            "object",
+            metavar="FILE|NAME",
+            help="a mesh (STL, OBJ, PLY, ...), a point cloud (PLY without faces, "
+            ".xyz, .txt, .csv, .npz) or a built-in object: knight, box",
+        )
         p.add_argument("--fingers", type=int, default=None, help=fingers_help)
-        p.add_argument("--mu", type=float, default=0.0, help="friction coefficient (0: frictionless)")
-        p.add_argument("--cone-edges", type=int, default=8, help="sides of the linearised friction cone")
-        p.add_argument("--center", default=None, metavar="X,Y,Z",
-                       help="torque centre (default: centre of mass, or surface centroid when not watertight)")
-        p.add_argument("--torque-scale", type=float, default=None, metavar="R",
-                       help="divide torques by R (default: the largest |p - c|)")
+        p.add_argument(
+            "--mu", type=float, default=0.0, help="friction coefficient (0: frictionless)"
+        )
+        p.add_argument(
+            "--cone-edges", type=int, default=8, help="sides of the linearised friction cone"
+        )
+        p.add_argument(
+            "--center",
+            default=None,
+            metavar="X,Y,Z",
+            help="torque centre (default: the centre of mass; the surface centroid "
+            "when not watertight; the centroid of a point cloud)",
+        )
+        p.add_argument(
+            "--torque-scale",
+            type=float,
+            default=None,
+            metavar="R",
+            help="divide torques by R (default: the largest |p - c|)",
+        )
+        p.add_argument(
+            "--normals-k",
+            type=int,
+            default=None,
+            metavar="K",
+            help="neighbours per estimated normal, for a point cloud without normals (default 16)",
+        )
 
-    synth = sub.add_parser("synth", help="find FC grasps (Algorithm 1) and improve them (Algorithm 2)")
+    synth = sub.add_parser(
+        "synth", help="find FC grasps (Algorithm 1) and improve them (Algorithm 2)"
+    )
     object_and_model(synth, "contacts per grasp (default 7 frictionless, 4 with friction)")
     synth.add_argument("--restarts", type=int, default=64)
     synth.add_argument("--seed", type=int, default=0)
     synth.add_argument("--strategy", choices=("best", "first"), default="best")
-    synth.add_argument("--mode", choices=("any", "all"), default="any",
-                       help="frictional Algorithm 1: a point completes S when any / all of its cone edges do")
-    synth.add_argument("--initial", choices=("random", "best"), default="random",
-                       help="which Algorithm 1 grasp Algorithm 2 starts from")
-    synth.add_argument("--out", default=None, metavar="result.json",
-                       help="write the jaxgrasp.result/1 JSON file here")
+    synth.add_argument(
+        "--mode",
+        choices=("any", "all"),
+        default="any",
+        help="frictional Algorithm 1: a point completes S when any / all of its cone edges do",
+    )
+    synth.add_argument(
+        "--initial",
+        choices=("random", "best"),
+        default="random",
+        help="which Algorithm 1 grasp Algorithm 2 starts from",
+    )
+    synth.add_argument(
+        "--out",
+        default=None,
+        metavar="result.json",
+        help="write the jaxgrasp.result/1 JSON file here",
+    )
 
-    sweep = sub.add_parser("sweep", help="a grid of objects x models x strategies x seeds, "
-                                         "one Parquet row per restart (resumable)")
-    sweep.add_argument("config", nargs="?", metavar="CONFIG.toml",
-                       help="a TOML file with the keys below (objects, model, strategy, seeds, restarts)")
+    sweep = sub.add_parser(
+        "sweep",
+        help="a grid of objects x models x strategies x seeds, "
+        "one Parquet row per restart (resumable)",
+    )
+    sweep.add_argument(
+        "config",
+        nargs="?",
+        metavar="CONFIG.toml",
+        help="a TOML file with the keys below (objects, model, strategy, seeds, restarts)",
+    )
     sweep.add_argument("--objects", default=None, help="comma-separated meshes or built-in names")
-    sweep.add_argument("--model", action="append", default=None, metavar="FINGERS:MU[:CONE_EDGES]",
-                       help="a contact model, repeatable (default 7:0)")
+    sweep.add_argument(
+        "--model",
+        action="append",
+        default=None,
+        metavar="FINGERS:MU[:CONE_EDGES]",
+        help="a contact model, repeatable (default 7:0)",
+    )
     sweep.add_argument("--strategy", default="best", help="comma-separated: best,first")
     sweep.add_argument("--seeds", default="0:1", help="START:STOP or a comma-separated list")
     sweep.add_argument("--restarts", type=int, default=32, help="restarts per cell")
     sweep.add_argument("--executor", choices=("local", "dask"), default="local")
-    sweep.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                       help="a dask scheduler (default: a LocalCluster on this machine)")
+    sweep.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="tcp://HOST:PORT",
+        help="a dask scheduler (default: a LocalCluster on this machine)",
+    )
     sweep.add_argument("--workers", type=int, default=2, help="LocalCluster workers")
     sweep.add_argument("--out", required=True, metavar="DIR")
     sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -89,13 +146,19 @@ def _parser():
     show = sub.add_parser("show", help="a picture of one restart's initial and final grasp")
     show.add_argument("result", metavar="RESULT", help="a jaxgrasp.result/1 JSON file")
     show.add_argument("--restart", type=int, default=0, metavar="K")
-    show.add_argument("--mesh", default=None, help="draw this mesh's triangles instead of the points")
+    show.add_argument(
+        "--mesh", default=None, help="draw this mesh's triangles instead of the points"
+    )
     show.add_argument("--out", required=True, metavar="grasp.png")
 
     quality = sub.add_parser("quality", help="the largest-ball quality of one grasp")
     object_and_model(quality, "contacts per grasp (default: the number given to --contacts)")
-    quality.add_argument("--contacts", required=True, metavar="I1,I2,...",
-                         help="indices of the contact points (triangles)")
+    quality.add_argument(
+        "--contacts",
+        required=True,
+        metavar="I1,I2,...",
+        help="indices of the contact points (triangles)",
+    )
     return parser
 
 
@@ -107,7 +170,8 @@ def _setup(args, fingers):
     # Warnings wait until the input is known to be good: bad input gets exactly one line.
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", jg.CentreWarning)
-        obj = jg.load_object(args.object, center=center, torque_scale=args.torque_scale)
+        options = {} if args.normals_k is None else {"normals_k": args.normals_k}
+        obj = jg.load_object(args.object, center=center, torque_scale=args.torque_scale, **options)
     for w in caught:
         if issubclass(w.category, jg.CentreWarning):
             print(f"jaxgrasp: warning: {w.message}", file=sys.stderr)
@@ -117,8 +181,15 @@ def _setup(args, fingers):
 def _synth(args):
     fingers = args.fingers if args.fingers is not None else (4 if args.mu > 0 else 7)
     jg, obj, model = _setup(args, fingers)
-    result = jg.synthesize(obj, model, restarts=args.restarts, seed=args.seed,
-                           initial=args.initial, strategy=args.strategy, mode=args.mode)
+    result = jg.synthesize(
+        obj,
+        model,
+        restarts=args.restarts,
+        seed=args.seed,
+        initial=args.initial,
+        strategy=args.strategy,
+        mode=args.mode,
+    )
     print(result.summary())
     if args.out:
         result.save(args.out)
@@ -143,13 +214,22 @@ def _sweep(args):
     else:
         if not args.objects:
             raise InputError("give CONFIG.toml or --objects (e.g. --objects knight,box)")
-        cells = sw.sweep_grid(args.objects.split(","), args.model, args.strategy.split(","),
-                        args.seeds, args.restarts)
-    table = sw.sweep(cells, args.out, executor=args.executor, scheduler=args.scheduler,
-                     workers=args.workers, progress=not args.no_progress)
+        cells = sw.sweep_grid(
+            args.objects.split(","), args.model, args.strategy.split(","), args.seeds, args.restarts
+        )
+    table = sw.sweep(
+        cells,
+        args.out,
+        executor=args.executor,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
     found = sum(table.column("found").to_pylist())
-    print(f"{len(cells)} cells, {table.num_rows} restarts ({found} with an FC grasp): "
-          f"{os.path.join(args.out, 'restarts.parquet')}")
+    print(
+        f"{len(cells)} cells, {table.num_rows} restarts ({found} with an FC grasp): "
+        f"{os.path.join(args.out, 'restarts.parquet')}"
+    )
 
 
 def _plot(args):
@@ -196,8 +276,9 @@ def main(argv=None):
 
     enable_persistent_cache()
     try:
-        {"synth": _synth, "quality": _quality, "sweep": _sweep, "plot": _plot,
-         "show": _show}[args.command](args)
+        {"synth": _synth, "quality": _quality, "sweep": _sweep, "plot": _plot, "show": _show}[
+            args.command
+        ](args)
     except InputError as err:
         print(f"jaxgrasp: error: {err}", file=sys.stderr)
         return 2

@@ -73,8 +73,11 @@ def run(jitted, *args, static=()):
       args: array arguments; their shapes and dtypes key the cache.
     """
     leaves = jax.tree_util.tree_leaves(args)
-    key = (jitted, static, tuple((getattr(a, "shape", ()), str(getattr(a, "dtype", type(a))))
-                                 for a in leaves))
+    key = (
+        jitted,
+        static,
+        tuple((getattr(a, "shape", ()), str(getattr(a, "dtype", type(a)))) for a in leaves),
+    )
     executable = _EXECUTABLES.get(key)
     if executable is None:
         with _COMPILE_LOCK:  # two threads meeting a new shape at once compile it once

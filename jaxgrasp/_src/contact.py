@@ -51,8 +51,9 @@ class ContactModel:
         minimum = MIN_FINGERS_FRICTIONAL if mu > 0 else MIN_FINGERS_FRICTIONLESS
         if self.fingers < minimum:
             kind = f"frictional (mu={mu:g})" if mu > 0 else "frictionless"
-            raise InputError(f"a {kind} force-closure grasp needs at least {minimum} fingers, "
-                             f"got {self.fingers}")
+            raise InputError(
+                f"a {kind} force-closure grasp needs at least {minimum} fingers, got {self.fingers}"
+            )
 
     @property
     def frictional(self) -> bool:
@@ -102,8 +103,9 @@ def edge_directions(normals, model: ContactModel):
     t1, t2 = tangent_basis(normals)
     theta = 2 * np.pi * np.arange(model.cone_edges) / model.cone_edges
     cos, sin = xp.asarray(np.cos(theta)), xp.asarray(np.sin(theta))
-    s = (normals[..., None, :]
-         + model.mu * (cos[:, None] * t1[..., None, :] + sin[:, None] * t2[..., None, :]))
+    s = normals[..., None, :] + model.mu * (
+        cos[:, None] * t1[..., None, :] + sin[:, None] * t2[..., None, :]
+    )
     return s / xp.linalg.norm(s, axis=-1, keepdims=True)
 
 

@@ -96,7 +96,7 @@ def cone_facets(wrenches):
         basis, u = np.eye(6), None
     else:
         _, _, vt = np.linalg.svd(s)
-        basis, u = vt[:5].T, vt[5]                      # (6, 5) orthonormal basis of span(S)
+        basis, u = vt[:5].T, vt[5]  # (6, 5) orthonormal basis of span(S)
     local = s @ basis
     h = hull(np.vstack([local, np.zeros((1, local.shape[1]))]))
     if h is None:

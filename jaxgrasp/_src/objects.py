@@ -1,7 +1,8 @@
 """Objects to grasp: surface points with inward normals, a torque centre and a torque scale.
 
 Host side only (NumPy and trimesh). From a triangle mesh the contact candidates are the
-triangle centroids with the inward face normals, as in the paper.
+triangle centroids with the inward face normals, as in the paper; from a point-cloud file they
+are its points, with its normals or estimated ones (pointcloud.py).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import warnings
 
 import numpy as np
 
+from jaxgrasp._src import pointcloud
 from jaxgrasp._src.errors import InputError
 
 BUILTIN_OBJECTS = ("knight", "box")
@@ -25,7 +27,8 @@ _BOX_CELL_SIZE = 10.0
 
 
 class CentreWarning(UserWarning):
-    """The torque centre is not the centre of mass (the mesh is not watertight)."""
+    """The torque centre is not the centre of mass (the mesh is not watertight, or a point
+    cloud's centroid is used)."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -38,8 +41,12 @@ class GraspObject:
       center: (3,) float64, the point torques are taken about.
       torque_scale: ρ > 0; torques are (p - c) x f / ρ. Default max_i |p_i - c|.
       source: where the object came from (a path, a built-in name, "points").
-      center_kind: "center of mass", "surface centroid" or "given".
+      center_kind: "center of mass", "surface centroid", "point centroid" or "given".
       mesh: the trimesh.Trimesh it came from, or None for a point cloud.
+      normals_kind: where the normals came from: "face normals" (a mesh), "given" (from_points
+        or a file's normals) or "estimated (PCA, k=K)".
+
+    The arrays are read-only copies, so that nothing keyed on the object can go stale.
     """
 
     points: np.ndarray
@@ -49,13 +56,22 @@ class GraspObject:
     source: str
     center_kind: str
     mesh: object = None
+    normals_kind: str = "given"
+
+    def __post_init__(self):
+        for name in ("points", "normals", "center"):
+            array = np.array(getattr(self, name), dtype=np.float64)  # a copy the caller can't see
+            array.flags.writeable = False
+            object.__setattr__(self, name, array)
 
     @property
     def n_points(self) -> int:
         return int(self.points.shape[0])
 
     @classmethod
-    def from_points(cls, points, normals, center, torque_scale=None, source="points"):
+    def from_points(
+        cls, points, normals, center, *, torque_scale: float | None = None, source: str = "points"
+    ) -> GraspObject:
         """An object from a point cloud with inward normals.
 
         Args:
@@ -67,42 +83,87 @@ class GraspObject:
         points = _as_xyz(points, "points")
         normals = _as_xyz(normals, "normals")
         if normals.shape != points.shape:
-            raise InputError(f"normals have shape {normals.shape}, points {points.shape}: they must match")
+            raise InputError(
+                f"normals have shape {normals.shape}, points {points.shape}: they must match"
+            )
         lengths = np.linalg.norm(normals, axis=1)
         if np.any(lengths < 1e-12):
             raise InputError(f"{int(np.sum(lengths < 1e-12))} normals have zero length")
         center = _as_center(center)
-        return cls(points, normals / lengths[:, None], center,
-                   _torque_scale(points, center, torque_scale), str(source), "given")
+        return cls(
+            points,
+            normals / lengths[:, None],
+            center,
+            _torque_scale(points, center, torque_scale),
+            str(source),
+            "given",
+        )
 
     def __repr__(self):
-        return (f"GraspObject(source={self.source!r}, n_points={self.n_points}, "
-                f"center={np.round(self.center, 6).tolist()} ({self.center_kind}), "
-                f"torque_scale={self.torque_scale:.6g})")
+        return (
+            f"GraspObject(source={self.source!r}, n_points={self.n_points}, "
+            f"center={np.round(self.center, 6).tolist()} ({self.center_kind}), "
+            f"torque_scale={self.torque_scale:.6g}, normals={self.normals_kind!r})"
+        )
 
 
-def load_object(source, center=None, torque_scale=None) -> GraspObject:
-    """Loads an object to grasp.
+def load_object(
+    source, *, center=None, torque_scale: float | None = None, normals_k: int = pointcloud.NORMALS_K
+) -> GraspObject:
+    """Loads an object to grasp: a mesh or a point cloud.
+
+    A mesh gives the triangle centroids with the inward face normals. A point-cloud file (a PLY
+    file without faces; .xyz, .txt or .csv with columns x y z or x y z nx ny nz, whitespace or
+    comma separated, after an optional header line; .npz with "points" and optionally "normals";
+    .pcd with pypcd4 installed) gives its points:
+
+    - Normals in the file are taken to point OUTWARD (the convention of PLY and PCD files and of
+      scanners) and are flipped to point inward, as everywhere in jaxgrasp; their length does not
+      matter. (GraspObject.from_points takes inward normals.)
+    - Without normals, each normal is the least-variance direction of the point's normals_k
+      nearest neighbours (PCA), and the signs are propagated along a minimum spanning tree of the
+      neighbour graph. Which side is inside: in each connected component of that graph, the point
+      p farthest from the centroid c of the cloud has its inward normal n with n . (c - p) > 0.
+      With fewer than normals_k + 1 points, k is the number of points less one.
+    - A row equal to an earlier one (the point, and its normal when given) is dropped.
+    - The default centre is the centroid of the points, with a CentreWarning: a single-view
+      scan's centroid is not the object's centre, so pass center=.
 
     Args:
-      source: a mesh path (any format trimesh reads), a trimesh.Trimesh, or a built-in name:
-        "knight" (the 4750-triangle Staunton knight, mm) or "box" (1628 triangles, mm).
+      source: a mesh or point-cloud path (any mesh format trimesh reads), a trimesh.Trimesh,
+        or a built-in name: "knight" (the 4750-triangle Staunton knight, mm) or "box" (1628
+        triangles, mm).
       center: (3,) torque centre; default the centre of mass when the mesh is watertight,
-        otherwise the area-weighted surface centroid (with a CentreWarning).
+        otherwise the area-weighted surface centroid (with a CentreWarning); for a point cloud
+        the centroid of its points (with a CentreWarning).
       torque_scale: ρ; default max_i |p_i - c|.
+      normals_k: neighbours per estimated normal (point clouds without normals only).
 
     Returns:
-      A GraspObject whose points are the triangle centroids, normals the inward face normals.
+      A GraspObject; its normals_kind says where the normals came from.
+
+    Raises:
+      InputError: a missing or unreadable file, or a bad cloud (no points, NaN or infinite
+        coordinates, fewer than 4 distinct points, all points on a plane or a line, normals of
+        zero length or not one per point, a text file without 3 or 6 columns).
     """
     import trimesh
 
+    pointcloud.check_k(normals_k)
     if isinstance(source, trimesh.Trimesh):
         mesh, name = source.copy(), "trimesh.Trimesh"
     elif isinstance(source, (str, os.PathLike)):
-        mesh, name = _read_mesh(os.fspath(source))
+        path = os.fspath(source)
+        if path not in BUILTIN_OBJECTS and _check_file(path) and pointcloud.is_cloud_file(path):
+            cloud = pointcloud.load_cloud(path, normals_k=normals_k)
+            return _from_cloud(cloud, path, center, torque_scale)
+        mesh, name = _read_mesh(path)
     else:
-        raise InputError(f"cannot load an object from a {type(source).__name__}: give a mesh path, "
-                         f"a trimesh.Trimesh or one of {', '.join(BUILTIN_OBJECTS)}")
+        raise InputError(
+            f"cannot load an object from a {type(source).__name__}: give a mesh or "
+            f"point-cloud path, a trimesh.Trimesh or one of "
+            f"{', '.join(BUILTIN_OBJECTS)}"
+        )
     return _from_mesh(mesh, name, center, torque_scale)
 
 
@@ -142,12 +203,6 @@ def _read_mesh(path):
             return trimesh.load(file, force="mesh"), "knight"
     if path == "box":
         return box_mesh(), "box"
-    if not os.path.exists(path):
-        raise InputError(f"no such file: {path} (built-in objects: {', '.join(BUILTIN_OBJECTS)})")
-    if os.path.isdir(path):
-        raise InputError(f"{path} is a directory, not a mesh file")
-    if os.path.getsize(path) == 0:
-        raise InputError(f"{path} is empty")
     try:
         with np.errstate(invalid="ignore"):  # trimesh casts NaN texture coordinates
             mesh = trimesh.load(path, force="mesh", process=False)
@@ -158,9 +213,45 @@ def _read_mesh(path):
     return mesh, path
 
 
+def _check_file(path):
+    """True, or an InputError for a path that is missing, a directory or empty."""
+    if not os.path.exists(path):
+        raise InputError(f"no such file: {path} (built-in objects: {', '.join(BUILTIN_OBJECTS)})")
+    if os.path.isdir(path):
+        raise InputError(f"{path} is a directory, not a mesh or point-cloud file")
+    if os.path.getsize(path) == 0:
+        raise InputError(f"{path} is empty")
+    return True
+
+
+def _from_cloud(cloud, name, center, torque_scale):
+    if center is not None:
+        c, kind = _as_center(center), "given"
+    else:
+        c, kind = cloud.points.mean(axis=0), "point centroid"
+        warnings.warn(
+            f"{name} is a point cloud: torques are taken about the centroid of its "
+            f"points {np.round(c, 6).tolist()}, and a single-view scan's centroid is "
+            f"not the object's centre; pass center= (the command's --center X,Y,Z)",
+            CentreWarning,
+            stacklevel=3,
+        )
+    return GraspObject(
+        cloud.points,
+        cloud.normals,
+        c,
+        _torque_scale(cloud.points, c, torque_scale),
+        name,
+        kind,
+        None,
+        cloud.normals_kind,
+    )
+
+
 def _from_mesh(mesh, name, center, torque_scale):
     if not np.all(np.isfinite(mesh.vertices)):
         raise InputError(f"{name} has NaN or infinite vertex coordinates")
+    had_area = len(mesh.faces) > 0 and np.sum(mesh.area_faces) > 0
     with np.errstate(invalid="ignore"):
         mesh.process()
     # UV seams and split normals duplicate vertices; merged, a closed scan reads as watertight.
@@ -168,12 +259,26 @@ def _from_mesh(mesh, name, center, torque_scale):
         mesh.merge_vertices(merge_tex=True, merge_norm=True)
     areas = mesh.area_faces
     if len(areas) == 0 or not np.sum(areas) > 0:
+        if had_area:  # trimesh merges vertices closer than an absolute 1e-8
+            raise InputError(
+                f"{name} is too small: its vertices merge into one another "
+                f"(closer than 1e-8); scale it up"
+            )
         raise InputError(f"{name} has no surface area")
-    keep = areas > 1e-12 * np.max(areas)  # a zero-area triangle has no normal
+    # A triangle of (nearly) zero area has no normal: trimesh gives it a zero one.
+    unit = np.linalg.norm(mesh.face_normals, axis=1) > 0.5
+    keep = (areas > 1e-12 * np.max(areas)) & unit
+    if not np.any(keep):
+        raise InputError(f"{name} has no surface area: every triangle is degenerate")
     if not np.all(keep):
         mesh.update_faces(keep)
         mesh.remove_unreferenced_vertices()
     watertight = bool(mesh.is_watertight)
+    if watertight and center is None and not abs(mesh.volume) > 1e-12 * np.ptp(mesh.vertices) ** 3:
+        raise InputError(
+            f"{name} is closed but flat: it encloses no volume, so it has no centre "
+            f"of mass; pass center="
+        )
     if watertight and mesh.volume < 0:
         mesh.invert()  # inside out: its normals pointed in
     points = np.asarray(mesh.triangles_center, dtype=np.float64)
@@ -185,10 +290,16 @@ def _from_mesh(mesh, name, center, torque_scale):
     else:
         a = mesh.area_faces
         c, kind = (a @ points) / np.sum(a), "surface centroid"
-        warnings.warn(f"{name} is not watertight, so its centre of mass is undefined: torques are "
-                      f"taken about the area-weighted surface centroid {np.round(c, 6).tolist()}; "
-                      f"pass center= to choose another", CentreWarning, stacklevel=3)
-    return GraspObject(points, normals, c, _torque_scale(points, c, torque_scale), name, kind, mesh)
+        warnings.warn(
+            f"{name} is not watertight, so its centre of mass is undefined: torques are "
+            f"taken about the area-weighted surface centroid {np.round(c, 6).tolist()}; "
+            f"pass center= to choose another",
+            CentreWarning,
+            stacklevel=3,
+        )
+    return GraspObject(
+        points, normals, c, _torque_scale(points, c, torque_scale), name, kind, mesh, "face normals"
+    )
 
 
 def _as_xyz(array, name):

@@ -20,10 +20,22 @@ from jaxgrasp._src.results import quality_histories, read_result, table_rows
 GROUP_COLUMNS = ("object", "fingers", "mu", "cone_edges", "strategy")
 QUALITY = "largest-ball quality (torques / ρ)"
 DPI = 200
-MAX_PANEL_GROUPS = 6      # more groups than this (and several objects): one panel per object
+MAX_PANEL_GROUPS = 6  # more groups than this (and several objects): one panel per object
 _MARKERS = "osD^vP<>Xph*"
-_GENERIC_NAMES = {"textured", "nontextured", "model", "model_normalized", "mesh", "models",
-                  "meshes", "google_16k", "google_64k", "google_512k", "poisson", "tsdf"}
+_GENERIC_NAMES = {
+    "textured",
+    "nontextured",
+    "model",
+    "model_normalized",
+    "mesh",
+    "models",
+    "meshes",
+    "google_16k",
+    "google_64k",
+    "google_512k",
+    "poisson",
+    "tsdf",
+}
 
 
 def plot_results(source: str | os.PathLike, out_dir: str | os.PathLike) -> list[str]:
@@ -41,29 +53,42 @@ def plot_results(source: str | os.PathLike, out_dir: str | os.PathLike) -> list[
     keys = list(zip(*(table[c] for c in GROUP_COLUMNS)))
     groups = list(dict.fromkeys(keys))
     varying = [c for i, c in enumerate(GROUP_COLUMNS) if len({k[i] for k in groups}) > 1]
-    split = len(groups) > MAX_PANEL_GROUPS and "object" in varying     # one panel per object
-    ok = (np.asarray(table["found"], bool) & (np.asarray(table["q_initial"], float) > 0)
-          & np.isfinite(np.asarray(table["q_final"], float)))
+    split = len(groups) > MAX_PANEL_GROUPS and "object" in varying  # one panel per object
+    ok = (
+        np.asarray(table["found"], bool)
+        & (np.asarray(table["q_initial"], float) > 0)
+        & np.isfinite(np.asarray(table["q_final"], float))
+    )
     rows = {g: [i for i in np.flatnonzero(ok) if keys[i] == g] for g in groups}
-    look = {g: g[1:] if split else g for g in groups}           # alike across object panels
+    look = {g: g[1:] if split else g for g in groups}  # alike across object panels
     looks = list(dict.fromkeys(look.values()))
-    data = {g: {"q0": np.array([table["q_initial"][i] for i in rows[g]]),
-                "q1": np.array([table["q_final"][i] for i in rows[g]]),
-                "history": histories.get(g, []), "label": _label(g, varying),
-                "short": _label(g, [c for c in varying if c != "object" or not split]),
-                "panel": g[0] if split else "",
-                "style": {"color": f"C{looks.index(look[g]) % 10}",
-                          "marker": _MARKERS[looks.index(look[g]) % len(_MARKERS)]}}
-            for g in groups if rows[g]}
+    data = {
+        g: {
+            "q0": np.array([table["q_initial"][i] for i in rows[g]]),
+            "q1": np.array([table["q_final"][i] for i in rows[g]]),
+            "history": histories.get(g, []),
+            "label": _label(g, varying),
+            "short": _label(g, [c for c in varying if c != "object" or not split]),
+            "panel": g[0] if split else "",
+            "style": {
+                "color": f"C{looks.index(look[g]) % 10}",
+                "marker": _MARKERS[looks.index(look[g]) % len(_MARKERS)],
+            },
+        }
+        for g in groups
+        if rows[g]
+    }
     if not data:
         raise InputError(f"{source}: no restart found an FC grasp; there is nothing to plot")
     title = _label(groups[0], [c for c in GROUP_COLUMNS if c not in varying], "strategy ")
     title += f"{' · ' if title else ''}{int(ok.sum())} of {len(keys)} restarts with an FC grasp"
     os.makedirs(out_dir, exist_ok=True)
     paths = []
-    for name, draw in (("initial_vs_final", _initial_vs_final),
-                       ("quality_vs_iteration", _quality_vs_iteration),
-                       ("improvement_factor", _improvement_factor)):
+    for name, draw in (
+        ("initial_vs_final", _initial_vs_final),
+        ("quality_vs_iteration", _quality_vs_iteration),
+        ("improvement_factor", _improvement_factor),
+    ):
         fig = draw(figure, data, title)
         for ext in ("png", "svg"):
             paths.append(os.path.join(out_dir, f"{name}.{ext}"))
@@ -80,20 +105,44 @@ def _initial_vs_final(figure, data, title):
     low, high = (q_all.min() / 1.6, q_all.max() * 1.6) if log else (0, q_all.max() * 1.08)
     for ax, (panel, groups) in zip(axes, panels.items()):
         ax.plot([low, high], [low, high], color="0.35", lw=1, ls="--", zorder=1, label="y = x")
-        for factor in (10, 100, 1000) if log else ():       # guides to read improvement off
+        for factor in (10, 100, 1000) if log else ():  # guides to read improvement off
             if factor * low < high / 3:
                 ax.plot([low, high / factor], [factor * low, high], color="0.75", lw=0.7, ls=":")
-                ax.text(low * 1.5, factor * low * 2.2, f"×{factor}", rotation=45, fontsize=7,
-                        color="0.55", ha="left", va="bottom", rotation_mode="anchor")
+                ax.text(
+                    low * 1.5,
+                    factor * low * 2.2,
+                    f"×{factor}",
+                    rotation=45,
+                    fontsize=7,
+                    color="0.55",
+                    ha="left",
+                    va="bottom",
+                    rotation_mode="anchor",
+                )
         for g in groups:
             d = data[g]
-            ax.scatter(d["q0"], d["q1"], s=22, alpha=0.8, edgecolors="white", linewidths=0.4,
-                       zorder=2, **d["style"], label=f"{_prefix(d['short'])}"
-                       f"n = {len(d['q0'])}, mean {d['q0'].mean():.2g} → {d['q1'].mean():.2g}")
+            ax.scatter(
+                d["q0"],
+                d["q1"],
+                s=22,
+                alpha=0.8,
+                edgecolors="white",
+                linewidths=0.4,
+                zorder=2,
+                **d["style"],
+                label=f"{_prefix(d['short'])}"
+                f"n = {len(d['q0'])}, mean {d['q0'].mean():.2g} → {d['q1'].mean():.2g}",
+            )
         if log:
             ax.set(xscale="log", yscale="log")
-        ax.set(xlim=(low, high), ylim=(low, high), aspect="equal", title=panel,
-               xlabel=f"initial {QUALITY}", ylabel=f"final {QUALITY}")
+        ax.set(
+            xlim=(low, high),
+            ylim=(low, high),
+            aspect="equal",
+            title=panel,
+            xlabel=f"initial {QUALITY}",
+            ylabel=f"final {QUALITY}",
+        )
         ax.grid(True, which="major", color="0.92", lw=0.6)
         ax.legend(loc="lower right", fontsize=8, framealpha=0.9)
     fig.suptitle(f"Initial vs final quality\n{title}", fontsize=11)
@@ -116,43 +165,89 @@ def _quality_vs_iteration(figure, data, title):
             held = np.array([np.pad(h, (0, longest - len(h)), mode="edge") for h in runs])
             for h in runs:
                 ax.plot(np.arange(len(h)), h, color=d["style"]["color"], lw=0.6, alpha=0.25)
-            ax.plot(np.arange(longest), np.median(held, 0), color=d["style"]["color"], lw=2.6,
-                    zorder=3, label=f"{_prefix(d['short'])}median of {len(runs)} restarts")
+            ax.plot(
+                np.arange(longest),
+                np.median(held, 0),
+                color=d["style"]["color"],
+                lw=2.6,
+                zorder=3,
+                label=f"{_prefix(d['short'])}median of {len(runs)} restarts",
+            )
         handles = ax.get_legend_handles_labels()[0]
         handles.append(Line2D([], [], color="0.5", lw=0.6, label="one restart"))
         ax.set(yscale="log", title=panel, xlabel="Algorithm 2 iteration")
         ax.grid(True, color="0.92", lw=0.6)
         ax.legend(handles=handles, loc="lower right", fontsize=8, framealpha=0.9)
     axes[0].set_ylabel(QUALITY)
-    fig.suptitle(f"Quality during Algorithm 2 (finished restarts held at their final Q)\n{title}",
-                 fontsize=11)
+    fig.suptitle(
+        f"Quality during Algorithm 2 (finished restarts held at their final Q)\n{title}",
+        fontsize=11,
+    )
     return fig
 
 
 def _improvement_factor(figure, data, title):
-    groups = list(data)[::-1]                             # first group at the top
+    groups = list(data)[::-1]  # first group at the top
     fig = figure((8.5, 1.6 + 0.75 * len(groups)))
     ax = fig.subplots()
     factors = [data[g]["q1"] / data[g]["q0"] for g in groups]
     grey = {"color": "0.3"}
-    ax.boxplot(factors, **_horizontal(), widths=0.55, showfliers=False, whis=(5, 95),
-               medianprops={"color": "black", "lw": 1.5}, boxprops=grey, whiskerprops=grey,
-               capprops=grey)
+    ax.boxplot(
+        factors,
+        **_horizontal(),
+        widths=0.55,
+        showfliers=False,
+        whis=(5, 95),
+        medianprops={"color": "black", "lw": 1.5},
+        boxprops=grey,
+        whiskerprops=grey,
+        capprops=grey,
+    )
     jitter = np.random.default_rng(0)
     for y, (g, f) in enumerate(zip(groups, factors), start=1):
-        ax.scatter(f, y + jitter.uniform(-0.18, 0.18, len(f)), s=10, alpha=0.55, zorder=3,
-                   color=data[g]["style"]["color"], edgecolors="none")
-        ax.scatter([f.mean()], [y], marker="D", s=55, color="white", edgecolors="black", zorder=4,
-                   label="mean" if y == 1 else None)
-    ax.set_yticks(range(1, len(groups) + 1),
-                  [f"{_prefix(data[g]['label'], chr(10))}mean ×{f.mean():.3g}, "
-                   f"median ×{np.median(f):.3g}" for g, f in zip(groups, factors)], fontsize=9)
+        ax.scatter(
+            f,
+            y + jitter.uniform(-0.18, 0.18, len(f)),
+            s=10,
+            alpha=0.55,
+            zorder=3,
+            color=data[g]["style"]["color"],
+            edgecolors="none",
+        )
+        ax.scatter(
+            [f.mean()],
+            [y],
+            marker="D",
+            s=55,
+            color="white",
+            edgecolors="black",
+            zorder=4,
+            label="mean" if y == 1 else None,
+        )
+    ax.set_yticks(
+        range(1, len(groups) + 1),
+        [
+            f"{_prefix(data[g]['label'], chr(10))}mean ×{f.mean():.3g}, median ×{np.median(f):.3g}"
+            for g, f in zip(groups, factors)
+        ],
+        fontsize=9,
+    )
     ax.axvline(1, color="0.5", lw=0.8, ls=":")
-    ax.set(xscale="log", ylim=(0.4, len(groups) + 0.6),
-           xlabel=r"improvement factor $Q_\mathrm{final}\,/\,Q_\mathrm{initial}$ (log scale)")
+    ax.set(
+        xscale="log",
+        ylim=(0.4, len(groups) + 0.6),
+        xlabel=r"improvement factor $Q_\mathrm{final}\,/\,Q_\mathrm{initial}$ (log scale)",
+    )
     ax.grid(True, axis="x", which="major", color="0.92", lw=0.6)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=8, frameon=False,
-              title="box: quartiles\nwhiskers: 5–95%", title_fontsize=8, alignment="left")
+    ax.legend(
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1),
+        fontsize=8,
+        frameon=False,
+        title="box: quartiles\nwhiskers: 5–95%",
+        title_fontsize=8,
+        alignment="left",
+    )
     ax.set_title(f"Improvement factor\n{title}", fontsize=11)
     return fig
 
@@ -172,15 +267,20 @@ def _load_source(source):
         histories = {}
         for path in sorted(glob.glob(os.path.join(source, "cells", "*.json"))):
             doc = read_result(path)
-            key = cell_key.get(os.path.splitext(os.path.basename(path))[0])   # cells/<cell>.json
+            key = cell_key.get(os.path.splitext(os.path.basename(path))[0])  # cells/<cell>.json
             if key is not None:
                 histories.setdefault(key, []).extend(quality_histories(doc))
         return table, histories
     doc = read_result(source)
     # A result file is one cell, of unknown strategy ("-") and seed (-1).
-    table = table_rows(doc, cell=os.path.splitext(os.path.basename(source))[0],
-                       object=object_name(doc["object"]["source"]), strategy="-", seed=-1,
-                       seconds=float("nan"))
+    table = table_rows(
+        doc,
+        cell=os.path.splitext(os.path.basename(source))[0],
+        object=object_name(doc["object"]["source"]),
+        strategy="-",
+        seed=-1,
+        seconds=float("nan"),
+    )
     return table, {next(zip(*(table[c] for c in GROUP_COLUMNS)), None): quality_histories(doc)}
 
 
@@ -193,8 +293,11 @@ def _read_parquet(path):
         table = pq.read_table(path).to_pydict()
     except (OSError, ValueError) as e:
         raise InputError(f"cannot read {path}: {str(e).splitlines()[0]}") from None
-    missing = [c for c in (*GROUP_COLUMNS, "cell", "restart", "found", "q_initial", "q_final")
-               if c not in table]
+    missing = [
+        c
+        for c in (*GROUP_COLUMNS, "cell", "restart", "found", "q_initial", "q_final")
+        if c not in table
+    ]
     if missing:
         raise InputError(f"{path} lacks the columns {', '.join(missing)}")
     return table
@@ -224,7 +327,8 @@ def _prefix(label, sep=": "):
 
 
 def object_name(source):
-    """"knight" for "knight" or ".../knight.stl"; "011_banana" for ".../011_banana/textured.obj"."""
+    """A readable name: "knight" for "knight" or ".../knight.stl"; "011_banana" for
+    ".../011_banana/textured.obj"."""
     parts = [os.path.splitext(p)[0] for p in reversed(re.split(r"[\\/]", str(source))) if p]
     return next((p for p in parts if p.lower() not in _GENERIC_NAMES), parts[0] if parts else "")
 

@@ -3,7 +3,8 @@
 Seven frictionless contacts make a 6-simplex, whose facets come from one 7x7 inverse: the rows
 (a_k, b_k) of M^-1, M = [[v_1 .. v_7], [1 .. 1]], are barycentric coordinate functions, the
 origin is inside when every b_k > 0, and the facet opposite v_k is b_k / |a_k| away. A batched
-kernel gets the same rows from the 6x6 edge matrix of each simplex, for any number of grasps. Every other model takes a Qhull hull per grasp, except the
+kernel gets the same rows from the 6x6 edge matrix of each simplex, for any number of grasps.
+Every other model takes a Qhull hull per grasp, except the
 grasps that a cheap separating direction proves not force closure.
 """
 
@@ -17,11 +18,11 @@ import numpy as np
 
 from jaxgrasp._src import batching, compilation
 from jaxgrasp._src.checks import check_grasps
-from jaxgrasp._src.tolerances import FC_TOL
 from jaxgrasp._src.contact import ContactModel, edge_directions, object_wrenches
 from jaxgrasp._src.hull import largest_ball
 from jaxgrasp._src.objects import GraspObject
 from jaxgrasp._src.sizes import SEPARATION_CALL, SIMPLEX_BLOCK, SIMPLEX_CALL, bucket
+from jaxgrasp._src.tolerances import FC_TOL
 
 _SINGULAR_RESIDUAL = 1e-8  # |M M^-1 - I| above this: the seven wrenches do not span R^6
 
@@ -35,7 +36,7 @@ def simplex_facets(vertices):
       (a, b, ok): a (7, 6) and b (7,) with β_k(x) = a_k·x + b_k, and ok, False when the
       wrenches are affinely dependent (no simplex).
     """
-    matrix = jnp.concatenate([vertices.T, jnp.ones((1, 7), vertices.dtype)], axis=0)   # M
+    matrix = jnp.concatenate([vertices.T, jnp.ones((1, 7), vertices.dtype)], axis=0)  # M
     inv = jnp.linalg.inv(matrix)
     residual = jnp.max(jnp.abs(matrix @ inv - jnp.eye(7, dtype=matrix.dtype)))
     ok = jnp.isfinite(residual) & (residual < _SINGULAR_RESIDUAL)
@@ -58,23 +59,25 @@ def _simplex_qualities(columns):
     """
     n, batch = 6, columns.shape[-1]
     one, zero = jnp.ones(batch, columns.dtype), jnp.zeros(batch, columns.dtype)
-    d = [[columns[i, k] - columns[i, 6] for k in range(n)] for i in range(n)]   # D[i][k]
+    d = [[columns[i, k] - columns[i, 6] for k in range(n)] for i in range(n)]  # D[i][k]
     rows = [d[r] + [one if c == r else zero for c in range(n)] for r in range(n)]  # [D | I]
     for k in range(n):
         pivot, size = rows[k], jnp.abs(rows[k][k])
         for i in range(k + 1, n):  # bring the largest |entry| of column k to row k
             candidate = jnp.abs(rows[i][k])
             larger = candidate > size
-            rows[i], pivot = ([jnp.where(larger, p, x) for p, x in zip(pivot, rows[i])],
-                              [jnp.where(larger, x, p) for p, x in zip(pivot, rows[i])])
+            rows[i], pivot = (
+                [jnp.where(larger, p, x) for p, x in zip(pivot, rows[i])],
+                [jnp.where(larger, x, p) for p, x in zip(pivot, rows[i])],
+            )
             size = jnp.maximum(size, candidate)
         scale = 1.0 / pivot[k]
         rows[k] = [x * scale for x in pivot]
         for i in range(n):
             if i != k:
                 rows[i] = [x - rows[i][k] * y for x, y in zip(rows[i], rows[k])]
-    inv = [row[n:] for row in rows]                      # rows a_k of D^-1
-    residual = zero                                      # D D^-1 = I, else no simplex
+    inv = [row[n:] for row in rows]  # rows a_k of D^-1
+    residual = zero  # D D^-1 = I, else no simplex
     for r in range(n):
         for c in range(n):
             entry = sum(d[r][j] * inv[j][c] for j in range(n)) - (1.0 if r == c else 0.0)
@@ -82,16 +85,20 @@ def _simplex_qualities(columns):
     a = inv + [[-sum(inv[k][c] for k in range(n)) for c in range(n)]]
     b = [-sum(inv[k][c] * columns[c, 6] for c in range(n)) for k in range(n)]
     b.append(1.0 - sum(b))
-    distance = functools.reduce(jnp.minimum, [
-        b[k] / jnp.sqrt(sum(a[k][c] ** 2 for c in range(n))) for k in range(n + 1)])
-    inside = ((residual < _SINGULAR_RESIDUAL) & functools.reduce(jnp.logical_and, [x > 0 for x in b])
-              & (distance > FC_TOL))
+    distance = functools.reduce(
+        jnp.minimum, [b[k] / jnp.sqrt(sum(a[k][c] ** 2 for c in range(n))) for k in range(n + 1)]
+    )
+    inside = (
+        (residual < _SINGULAR_RESIDUAL)
+        & functools.reduce(jnp.logical_and, [x > 0 for x in b])
+        & (distance > FC_TOL)
+    )
     return jnp.where(inside, distance, 0.0)
 
 
 @jax.jit
 def _simplex_quality_batch(table_t, grasps):
-    """table_t (6, N) wrenches, grasps (B, 7) int, B a multiple of SIMPLEX_BLOCK -> (B,) qualities."""
+    """table_t (6, N) wrenches, grasps (B, 7) int, B a multiple of SIMPLEX_BLOCK: (B,) qualities."""
     blocks = grasps.reshape(-1, SIMPLEX_BLOCK, 7)
     return jax.lax.map(lambda g: _simplex_qualities(table_t[:, g.T]), blocks).reshape(-1)
 
@@ -108,17 +115,19 @@ def _separated(wrenches):
     certifies is not force closure; an uncertified one still gets its exact Qhull hull. Random
     frictional grasps are mostly not FC, and most of them are certified in these steps.
     """
+
     def one(w):
         scale = jnp.max(jnp.abs(w))
 
         def step(_, p):
-            s = w @ p                     # once: the support point and the stopping test
+            s = w @ p  # once: the support point and the stopping test
             d = w[jnp.argmin(s)] - p
             t = jnp.clip(-(p @ d) / jnp.maximum(d @ d, 1e-300), 0.0, 1.0)
             return jnp.where(jnp.min(s) > 0, p, p + t * d)
 
         p = jax.lax.fori_loop(0, _SEPARATION_STEPS, step, w[jnp.argmin(jnp.sum(w * w, axis=1))])
         return jnp.min(w @ p) > 1e-12 * jnp.linalg.norm(p) * scale
+
     return jax.vmap(one)(wrenches)
 
 
@@ -188,21 +197,25 @@ def grasp_qualities(obj, model, grasps, table=None):
         chunk = SIMPLEX_CALL  # one compiled shape; chunks spread over threads
 
         def one(start):
-            rows = live[start:start + chunk]
+            rows = live[start : start + chunk]
             padded = np.zeros((chunk, 7), np.int64)
-            padded[:len(rows)] = grasps[rows]
-            padded[len(rows):] = np.arange(7)  # any valid grasp; its result is dropped
-            return np.asarray(compilation.run(_simplex_quality_batch, flat, jnp.asarray(padded)))[:len(rows)]
+            padded[: len(rows)] = grasps[rows]
+            padded[len(rows) :] = np.arange(7)  # any valid grasp; its result is dropped
+            return np.asarray(compilation.run(_simplex_quality_batch, flat, jnp.asarray(padded)))[
+                : len(rows)
+            ]
 
         out[live] = np.concatenate(batching.thread_map(one, range(0, len(live), chunk)))
         return out
     chunk = SEPARATION_CALL
     hard = []
     for start in range(0, len(live), chunk):
-        rows = live[start:start + chunk]
+        rows = live[start : start + chunk]
         padded = np.resize(grasps[rows], (bucket(len(rows)), grasps.shape[1]))
-        outside = np.asarray(compilation.run(_separated, jnp.asarray(table[padded].reshape(len(padded), -1, 6))))
-        hard.append(rows[~outside[:len(rows)]])
+        outside = np.asarray(
+            compilation.run(_separated, jnp.asarray(table[padded].reshape(len(padded), -1, 6)))
+        )
+        hard.append(rows[~outside[: len(rows)]])
     hard = np.concatenate(hard)
     out[hard] = batching.thread_map(lambda r: largest_ball(table[grasps[r]].reshape(-1, 6)), hard)
     return out

@@ -16,11 +16,12 @@ from jaxgrasp._src.errors import InputError
 from jaxgrasp._src.plots import DPI, label_part, matplotlib_figure, object_name
 from jaxgrasp._src.results import read_result
 
-MAX_FACES = 12000         # meshes with more faces are decimated by vertex clustering for drawing
+MAX_FACES = 12000  # meshes with more faces are decimated by vertex clustering for drawing
 
 
-def show_grasp(result_path: str | os.PathLike, restart: int, out_path: str | os.PathLike, *,
-               object_mesh=None) -> str:
+def show_grasp(
+    result_path: str | os.PathLike, restart: int, out_path: str | os.PathLike, *, object_mesh=None
+) -> str:
     """Draws one restart's initial and final grasp side by side on the object.
 
     Contacts facing the camera are filled markers, those on the far side hollow; arrows are the
@@ -46,30 +47,40 @@ def show_grasp(result_path: str | os.PathLike, restart: int, out_path: str | os.
     run = next((r for r in doc["runs"] if r.get("restart") == restart), None)
     if run is None:
         have = [r.get("restart", -1) for r in doc["runs"]]
-        raise InputError(f"restart {restart} is not in {result_path} "
-                         f"(it has restarts {min(have)}..{max(have)})")
+        raise InputError(
+            f"restart {restart} is not in {result_path} (it has restarts {min(have)}..{max(have)})"
+        )
     if not run.get("found"):
-        raise InputError(f"restart {restart} in {result_path} found no FC grasp "
-                         f"(status {run.get('status')}); there is nothing to show")
+        raise InputError(
+            f"restart {restart} in {result_path} found no FC grasp "
+            f"(status {run.get('status')}); there is nothing to show"
+        )
     points = np.asarray(doc["object"]["points"], float)
-    perm = _vertical_first(points)                  # plot axes (x, y, up) as a rotation
+    perm = _vertical_first(points)  # plot axes (x, y, up) as a rotation
     points = points[:, perm]
     length = 0.1 * float(np.ptp(points, axis=0).max())
     grasps = [run["initial"], run["final"]]
-    contacts = [{k: np.asarray(g[k], float)[..., perm]                # (n, 3) and (n, m, 3)
-                 for k in ("points", "normals", "edges") if k in g} for g in grasps]
+    contacts = [
+        {
+            k: np.asarray(g[k], float)[..., perm]  # (n, 3) and (n, m, 3)
+            for k in ("points", "normals", "edges")
+            if k in g
+        }
+        for g in grasps
+    ]
     elev, azim = _best_view(-np.concatenate([c["normals"] for c in contacts]), points)
     eye, right, up = _camera(elev, azim)
     if object_mesh is not None:
         surface, outward = _mesh_triangles(object_mesh, perm)
     else:
         surface, outward = points, -np.asarray(doc["object"]["normals"], float)[:, perm]
-    front = outward @ eye > 0                       # back faces of a closed surface are hidden
-    lit = np.clip(outward[front] @ _unit(eye + 0.2 * up - 0.45 * right), 0, 1)   # light at left
-    shade = (0.3 if object_mesh is not None else 0.15) + 0.65 * lit ** 0.7
+    front = outward @ eye > 0  # back faces of a closed surface are hidden
+    lit = np.clip(outward[front] @ _unit(eye + 0.2 * up - 0.45 * right), 0, 1)  # light at left
+    shade = (0.3 if object_mesh is not None else 0.15) + 0.65 * lit**0.7
     grey = np.column_stack([shade, shade, shade * 1.03, np.ones_like(shade)]).clip(0, 1)
-    extent = np.concatenate([surface.reshape(-1, 3), points,
-                             *(c["points"] - length * c["normals"] for c in contacts)])
+    extent = np.concatenate(
+        [surface.reshape(-1, 3), points, *(c["points"] - length * c["normals"] for c in contacts)]
+    )
     low, high = extent.min(0), extent.max(0)
     size, rects, centres = _layout(extent, elev, azim)
 
@@ -77,11 +88,21 @@ def show_grasp(result_path: str | os.PathLike, restart: int, out_path: str | os.
     for name, grasp, c, rect, centre in zip(("initial", "final"), grasps, contacts, rects, centres):
         ax = fig.add_axes(rect, projection="3d", computed_zorder=False)
         if object_mesh is not None:
-            ax.add_collection3d(Poly3DCollection(surface[front], facecolors=grey, edgecolors=grey,
-                                                 linewidths=0.2, zorder=1))
+            ax.add_collection3d(
+                Poly3DCollection(
+                    surface[front], facecolors=grey, edgecolors=grey, linewidths=0.2, zorder=1
+                )
+            )
         else:
-            ax.scatter(*surface[front].T, c=grey, s=float(np.clip(25000 / len(points), 2, 20)),
-                       marker="o", edgecolors="none", depthshade=False, zorder=1)
+            ax.scatter(
+                *surface[front].T,
+                c=grey,
+                s=float(np.clip(25000 / len(points), 2, 20)),
+                marker="o",
+                edgecolors="none",
+                depthshade=False,
+                zorder=1,
+            )
         _draw_contacts(ax, c, eye, length)
         ax.set(xlim=(low[0], high[0]), ylim=(low[1], high[1]), zlim=(low[2], high[2]))
         ax.set_box_aspect(high - low + 1e-9 * length)
@@ -89,13 +110,22 @@ def show_grasp(result_path: str | os.PathLike, restart: int, out_path: str | os.
         ax.view_init(elev=elev, azim=azim)
         ax.set_axis_off()
         ax.patch.set_visible(False)
-        fig.text(*centre, f"{name}, Q = {grasp['quality']:.2g}", ha="center", va="bottom",
-                 fontsize=13)
+        fig.text(
+            *centre, f"{name}, Q = {grasp['quality']:.2g}", ha="center", va="bottom", fontsize=13
+        )
     model = doc["model"]
-    fig.suptitle(f"{object_name(doc['object']['source'])}, {model['fingers']} fingers, "
-                 f"{label_part('mu', model['mu'], model)}: restart {restart}", fontsize=14)
-    fig.legend(handles=_grasp_legend("edges" in contacts[0]), loc="lower center",
-               ncol=4 if size[0] > 9 else 2, frameon=False, fontsize=10)
+    fig.suptitle(
+        f"{object_name(doc['object']['source'])}, {model['fingers']} fingers, "
+        f"{label_part('mu', model['mu'], model)}: restart {restart}",
+        fontsize=14,
+    )
+    fig.legend(
+        handles=_grasp_legend("edges" in contacts[0]),
+        loc="lower center",
+        ncol=4 if size[0] > 9 else 2,
+        frameon=False,
+        fontsize=10,
+    )
     fig.savefig(out_path, dpi=DPI)
     return out_path
 
@@ -110,19 +140,51 @@ def _draw_contacts(ax, contacts, eye, length):
             continue
         p, n = contacts["points"][mask], contacts["normals"][mask]
         alpha = 1.0 if filled else 0.55
-        if "edges" in contacts:                               # the cone opens outwards from p
-            tips = p[:, None] - 0.8 * length * contacts["edges"][mask]        # (k, m, 3)
+        if "edges" in contacts:  # the cone opens outwards from p
+            tips = p[:, None] - 0.8 * length * contacts["edges"][mask]  # (k, m, 3)
             nxt = np.roll(tips, -1, axis=1)
             faces = np.stack([np.broadcast_to(p[:, None], tips.shape), tips, nxt], 2)
-            ax.add_collection3d(Poly3DCollection(faces.reshape(-1, 3, 3), facecolors="#f5a623",
-                                                 edgecolors="none", alpha=0.35 * alpha, zorder=3))
-            ax.add_collection3d(Line3DCollection(np.stack([tips, nxt], 2).reshape(-1, 2, 3),
-                                                 colors="#c87800", linewidths=0.9, alpha=alpha,
-                                                 zorder=3))
-        ax.quiver(*p.T, *n.T, length=length, normalize=True, pivot="tip", color="#1f3a93",
-                  linewidth=1.6, arrow_length_ratio=0.3, alpha=alpha, zorder=4)
-        ax.scatter(*p.T, s=70, marker="o", depthshade=False, zorder=5, linewidths=1.6,
-                   facecolors="#d62728" if filled else "white", edgecolors="#d62728", alpha=alpha)
+            ax.add_collection3d(
+                Poly3DCollection(
+                    faces.reshape(-1, 3, 3),
+                    facecolors="#f5a623",
+                    edgecolors="none",
+                    alpha=0.35 * alpha,
+                    zorder=3,
+                )
+            )
+            ax.add_collection3d(
+                Line3DCollection(
+                    np.stack([tips, nxt], 2).reshape(-1, 2, 3),
+                    colors="#c87800",
+                    linewidths=0.9,
+                    alpha=alpha,
+                    zorder=3,
+                )
+            )
+        ax.quiver(
+            *p.T,
+            *n.T,
+            length=length,
+            normalize=True,
+            pivot="tip",
+            color="#1f3a93",
+            linewidth=1.6,
+            arrow_length_ratio=0.3,
+            alpha=alpha,
+            zorder=4,
+        )
+        ax.scatter(
+            *p.T,
+            s=70,
+            marker="o",
+            depthshade=False,
+            zorder=5,
+            linewidths=1.6,
+            facecolors="#d62728" if filled else "white",
+            edgecolors="#d62728",
+            alpha=alpha,
+        )
 
 
 def _layout(extent, elev, azim):
@@ -137,15 +199,16 @@ def _layout(extent, elev, azim):
     unit = (extent - low) / np.maximum(high - low, 1e-300) * box - box / 2
     _, right, up = _camera(elev, azim)
     (u0, u1), (v0, v1) = [(np.min(unit @ d), np.max(unit @ d)) for d in (right, up)]
-    inch = min(4.4 / (v1 - v0), 5.0 / (u1 - u0))               # inches per box unit
+    inch = min(4.4 / (v1 - v0), 5.0 / (u1 - u0))  # inches per box unit
     w, h, side = inch * (u1 - u0), inch * (v1 - v0), 1.76 * inch
     w = max(w, 2.8)  # a tall, narrow object still leaves room for the titles
     width, height = 2 * w + 0.8, h + 1.65
     rects, titles = [], []
-    for x in (0.15 + w / 2, 0.65 + 1.5 * w):                   # the objects' centres
+    for x in (0.15 + w / 2, 0.65 + 1.5 * w):  # the objects' centres
         cx, cy = x - inch * (u0 + u1) / 2, 0.75 + h / 2 - inch * (v0 + v1) / 2
-        rects.append([(cx - side / 2) / width, (cy - side / 2) / height,
-                      side / width, side / height])
+        rects.append(
+            [(cx - side / 2) / width, (cy - side / 2) / height, side / width, side / height]
+        )
         titles.append((x / width, (0.83 + h) / height))
     return (width, height), rects, titles
 
@@ -153,10 +216,20 @@ def _layout(extent, elev, azim):
 def _grasp_legend(frictional):
     from matplotlib.lines import Line2D
 
-    handles = [Line2D([], [], ls="", marker="o", ms=8, color="#d62728", label="contact"),
-               Line2D([], [], ls="", marker="o", ms=8, mfc="white", mec="#d62728",
-                      label="contact on the far side"),
-               Line2D([], [], color="#1f3a93", lw=1.6, label="inward normal")]
+    handles = [
+        Line2D([], [], ls="", marker="o", ms=8, color="#d62728", label="contact"),
+        Line2D(
+            [],
+            [],
+            ls="",
+            marker="o",
+            ms=8,
+            mfc="white",
+            mec="#d62728",
+            label="contact on the far side",
+        ),
+        Line2D([], [], color="#1f3a93", lw=1.6, label="inward normal"),
+    ]
     if frictional:
         handles.append(Line2D([], [], color="#e08a00", lw=1, label="friction cone edges"))
     return handles
@@ -169,9 +242,13 @@ def _unit(v):
 def _camera(elev, azim):
     """(3, 3): towards matplotlib's camera at (elev, azim) degrees, then screen right and up."""
     e, a = math.radians(elev), math.radians(azim)
-    return np.array([[math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)],
-                     [-math.sin(a), math.cos(a), 0],
-                     [-math.sin(e) * math.cos(a), -math.sin(e) * math.sin(a), math.cos(e)]])
+    return np.array(
+        [
+            [math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)],
+            [-math.sin(a), math.cos(a), 0],
+            [-math.sin(e) * math.cos(a), -math.sin(e) * math.sin(a), math.cos(e)],
+        ]
+    )
 
 
 def _best_view(outward, points):
@@ -181,12 +258,16 @@ def _best_view(outward, points):
     """
     views = [(e, a) for e in (-30, -15, 0, 15, 30, 45, 60) for a in range(0, 360, 15)]
     rights = np.array([_camera(0, a)[1] for a in range(0, 360, 15)])
-    spread = np.ptp(points @ rights.T, axis=0)                          # width seen from each azim
+    spread = np.ptp(points @ rights.T, axis=0)  # width seen from each azim
 
     def score(view):
         dots = outward @ _camera(*view)[0]
-        return (np.sum(dots > 0.05), np.clip(dots, 0, None).mean()
-                + 0.5 * spread[view[1] // 15] / spread.max() - 0.005 * abs(view[0] - 20))
+        return (
+            np.sum(dots > 0.05),
+            np.clip(dots, 0, None).mean()
+            + 0.5 * spread[view[1] // 15] / spread.max()
+            - 0.005 * abs(view[0] - 20),
+        )
 
     return max(views, key=score)
 
@@ -223,5 +304,5 @@ def _mesh_triangles(mesh, perm):
         cells = int(cells * 0.75)
     tri = vertices[:, perm][faces]
     area = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    volume = np.sum(area * (tri.mean(1) - tri.mean((0, 1))))          # 6 V, < 0 if wound inwards
+    volume = np.sum(area * (tri.mean(1) - tri.mean((0, 1))))  # 6 V, < 0 if wound inwards
     return tri, _unit(area) * np.sign(volume or 1.0)

@@ -26,11 +26,24 @@ SCHEMA = "jaxgrasp.result/1"
 # The per-restart table (a sweep's restarts.parquet, or a result file read as one cell): each
 # column and its Arrow type, in order.
 TABLE_COLUMNS = (
-    ("cell", "string"), ("object", "string"), ("fingers", "int64"), ("mu", "float64"),
-    ("cone_edges", "int64"), ("strategy", "string"), ("seed", "int64"), ("restart", "int64"),
-    ("found", "bool"), ("status", "string"), ("q_initial", "float64"), ("q_final", "float64"),
-    ("alg1_iterations", "int64"), ("alg2_iterations", "int64"), ("alg1_completions", "int64"),
-    ("seconds", "float64"), ("contacts_initial", "list<int64>"), ("contacts_final", "list<int64>"),
+    ("cell", "string"),
+    ("object", "string"),
+    ("fingers", "int64"),
+    ("mu", "float64"),
+    ("cone_edges", "int64"),
+    ("strategy", "string"),
+    ("seed", "int64"),
+    ("restart", "int64"),
+    ("found", "bool"),
+    ("status", "string"),
+    ("q_initial", "float64"),
+    ("q_final", "float64"),
+    ("alg1_iterations", "int64"),
+    ("alg2_iterations", "int64"),
+    ("alg1_completions", "int64"),
+    ("seconds", "float64"),
+    ("contacts_initial", "list<int64>"),
+    ("contacts_final", "list<int64>"),
 )
 COLUMNS = tuple(name for name, _ in TABLE_COLUMNS)
 
@@ -97,10 +110,16 @@ class SynthesisResult:
         obj, model = self.object, self.model
         return {
             "schema": SCHEMA,
-            "object": {"source": obj.source, "n_points": obj.n_points,
-                       "center": obj.center.tolist(), "center_kind": obj.center_kind,
-                       "torque_scale": obj.torque_scale,
-                       "points": obj.points.tolist(), "normals": obj.normals.tolist()},
+            "object": {
+                "source": obj.source,
+                "n_points": obj.n_points,
+                "center": obj.center.tolist(),
+                "center_kind": obj.center_kind,
+                "normals_kind": obj.normals_kind,
+                "torque_scale": obj.torque_scale,
+                "points": obj.points.tolist(),
+                "normals": obj.normals.tolist(),
+            },
             "model": {"fingers": model.fingers, "mu": model.mu, "cone_edges": model.cone_edges},
             "settings": dict(self.settings),
             "runs": [self._run(r) for r in range(len(self.initial))],
@@ -109,21 +128,32 @@ class SynthesisResult:
 
     def _run(self, r):
         found = bool(self.fc.found[r])
-        run = {"restart": self.first_restart + r, "found": found, "status": str(self.fc.status[r]),
-               "alg1": {"iterations": int(self.fc.iterations[r]),
-                        "fc_grasps": int(len(self.fc.completions[r]))}}
+        run = {
+            "restart": self.first_restart + r,
+            "found": found,
+            "status": str(self.fc.status[r]),
+            "alg1": {
+                "iterations": int(self.fc.iterations[r]),
+                "fc_grasps": int(len(self.fc.completions[r])),
+            },
+        }
         if found:
             history = self.opt.history[r]
             run["initial"] = self._grasp(self.initial[r], self.opt.initial_quality[r])
             run["final"] = self._grasp(self.opt.grasps[r], self.opt.quality[r])
-            run["alg2"] = {"iterations": int(self.opt.iterations[r]),
-                           "history": history[~np.isnan(history)].tolist()}
+            run["alg2"] = {
+                "iterations": int(self.opt.iterations[r]),
+                "history": history[~np.isnan(history)].tolist(),
+            }
         return run
 
     def _grasp(self, contacts, quality):
         obj = self.object
-        grasp = {"contacts": [int(i) for i in contacts], "points": obj.points[contacts].tolist(),
-                 "normals": obj.normals[contacts].tolist()}
+        grasp = {
+            "contacts": [int(i) for i in contacts],
+            "points": obj.points[contacts].tolist(),
+            "normals": obj.normals[contacts].tolist(),
+        }
         if self.model.frictional:
             grasp["edges"] = edge_directions(obj.normals[contacts], self.model).tolist()
         grasp["quality"] = float(quality)
@@ -147,27 +177,37 @@ class SynthesisResult:
 
         t = self.timing
         return RunStatistics(
-            restarts=len(found), found=int(found.sum()), n_points=self.object.n_points,
-            q_initial_mean=mean(q0), q_initial_median=median(q0), q_final_mean=mean(q1),
-            q_final_median=median(q1), q_final_best=float(np.max(q1)) if len(q1) else float("nan"),
-            factor_mean=mean(factor), factor_median=median(factor),
+            restarts=len(found),
+            found=int(found.sum()),
+            n_points=self.object.n_points,
+            q_initial_mean=mean(q0),
+            q_initial_median=median(q0),
+            q_final_mean=mean(q1),
+            q_final_median=median(q1),
+            q_final_best=float(np.max(q1)) if len(q1) else float("nan"),
+            factor_mean=mean(factor),
+            factor_median=median(factor),
             alg1_iterations=mean(self.fc.iterations[found]),
             fc_grasps=mean([len(c) for c, f in zip(self.fc.completions, found) if f]),
             alg2_iterations=mean(self.opt.iterations[found]),
             seconds_per_restart=(t["alg1_s"] + t["alg2_s"]) / len(found),
-            compile_s=t["compile_s"])
+            compile_s=t["compile_s"],
+        )
 
     def summary(self) -> str:
         """A few lines a person can read."""
         obj, model, s = self.object, self.model, self.statistics()
         friction = f"mu={model.mu:g}, m={model.cone_edges}" if model.frictional else "frictionless"
-        lines = [f"{obj.source}: {obj.n_points} points, centre {np.round(obj.center, 4).tolist()} "
-                 f"({obj.center_kind}), torque scale {obj.torque_scale:.6g}"]
-        normals = getattr(obj, "normals_kind", "face normals")
-        if normals.startswith("estimated"):
-            lines.append(f"normals: {normals}")
-        lines += [f"model: {model.fingers} fingers, {friction}",
-                  f"restarts with an FC grasp: {s.found}/{s.restarts}"]
+        lines = [
+            f"{obj.source}: {obj.n_points} points, centre {np.round(obj.center, 4).tolist()} "
+            f"({obj.center_kind}), torque scale {obj.torque_scale:.6g}"
+        ]
+        if obj.normals_kind.startswith("estimated"):
+            lines.append(f"normals: {obj.normals_kind}")
+        lines += [
+            f"model: {model.fingers} fingers, {friction}",
+            f"restarts with an FC grasp: {s.found}/{s.restarts}",
+        ]
         if s.found:
             lines += [
                 f"quality  initial: mean {s.q_initial_mean:.4g}  median {s.q_initial_median:.4g}",
@@ -175,18 +215,22 @@ class SynthesisResult:
                 f"mean improvement factor: {s.factor_mean:.3g} (median {s.factor_median:.3g})",
                 f"Algorithm 1: mean {s.alg1_iterations:.3g} iterations, "
                 f"mean {s.fc_grasps:.3g} FC grasps",
-                f"Algorithm 2: mean {s.alg2_iterations:.3g} iterations"]
+                f"Algorithm 2: mean {s.alg2_iterations:.3g} iterations",
+            ]
         else:
             statuses, counts = np.unique(self.fc.status, return_counts=True)
             lines.append("no FC grasp: " + ", ".join(f"{s} x{c}" for s, c in zip(statuses, counts)))
         t = self.timing
-        lines.append(f"time: compile {t['compile_s']:.2f} s, Algorithm 1 {t['alg1_s']:.3f} s, "
-                     f"Algorithm 2 {t['alg2_s']:.3f} s, {1e3 * s.seconds_per_restart:.2f} ms "
-                     f"per restart after compilation")
+        lines.append(
+            f"time: compile {t['compile_s']:.2f} s, Algorithm 1 {t['alg1_s']:.3f} s, "
+            f"Algorithm 2 {t['alg2_s']:.3f} s, {1e3 * s.seconds_per_restart:.2f} ms "
+            f"per restart after compilation"
+        )
         return "\n".join(lines)
 
 
-# ------------------------------------------------------------------------------ writing and reading
+# -------------------------------------------------------------------------- writing and reading
+
 
 def write_atomic(path: str | os.PathLike, write: typing.Callable[[str], None]) -> None:
     """Calls write(temporary path) in path's folder, then renames it to path, so that a reader
@@ -232,7 +276,8 @@ def read_result(path: str | os.PathLike) -> dict:
     return doc
 
 
-# ------------------------------------------------------------------------------ the per-restart table
+# -------------------------------------------------------------------------- the per-restart table
+
 
 def table_rows(doc: dict, **fixed) -> dict:
     """A result document's runs as the table's columns: {column: list}.
@@ -244,19 +289,30 @@ def table_rows(doc: dict, **fixed) -> dict:
         has qualities 0, no iterations of Algorithm 2 and no contacts.
     """
     model = doc["model"]
-    fixed = {"fingers": int(model["fingers"]), "mu": float(model["mu"]),
-             "cone_edges": int(model["cone_edges"]), **fixed}
+    fixed = {
+        "fingers": int(model["fingers"]),
+        "mu": float(model["mu"]),
+        "cone_edges": int(model["cone_edges"]),
+        **fixed,
+    }
     rows = []
     for run in doc["runs"]:
         found = bool(run["found"])
-        rows.append({**fixed, "restart": run["restart"], "found": found, "status": run["status"],
-                     "q_initial": run["initial"]["quality"] if found else 0.0,
-                     "q_final": run["final"]["quality"] if found else 0.0,
-                     "alg1_iterations": run["alg1"]["iterations"],
-                     "alg2_iterations": run["alg2"]["iterations"] if found else 0,
-                     "alg1_completions": run["alg1"]["fc_grasps"],
-                     "contacts_initial": run["initial"]["contacts"] if found else [],
-                     "contacts_final": run["final"]["contacts"] if found else []})
+        rows.append(
+            {
+                **fixed,
+                "restart": run["restart"],
+                "found": found,
+                "status": run["status"],
+                "q_initial": run["initial"]["quality"] if found else 0.0,
+                "q_final": run["final"]["quality"] if found else 0.0,
+                "alg1_iterations": run["alg1"]["iterations"],
+                "alg2_iterations": run["alg2"]["iterations"] if found else 0,
+                "alg1_completions": run["alg1"]["fc_grasps"],
+                "contacts_initial": run["initial"]["contacts"] if found else [],
+                "contacts_final": run["final"]["contacts"] if found else [],
+            }
+        )
     return {c: [row[c] for row in rows] for c in COLUMNS}
 
 
@@ -264,8 +320,13 @@ def arrow_table(rows: dict):
     """The table's columns {column: list} as a pyarrow Table with the table's types."""
     import pyarrow as pa
 
-    types = {"string": pa.string(), "int64": pa.int64(), "float64": pa.float64(),
-             "bool": pa.bool_(), "list<int64>": pa.list_(pa.int64())}
+    types = {
+        "string": pa.string(),
+        "int64": pa.int64(),
+        "float64": pa.float64(),
+        "bool": pa.bool_(),
+        "list<int64>": pa.list_(pa.int64()),
+    }
     schema = pa.schema([(name, types[kind]) for name, kind in TABLE_COLUMNS])
     return pa.Table.from_pydict({c: rows[c] for c in COLUMNS}, schema=schema)
 

@@ -20,6 +20,11 @@ POINT_ALIGN = 128
 # products against hundreds of facets never exist for all points at once.
 CLASSIFY_BLOCK = 64
 
+# Algorithm 1's feasibility check: directions whose support points make the small LP tried first,
+# and wrenches per block of their products.
+SUPPORT_DIRECTIONS = 64
+SUPPORT_BLOCK = 1 << 16
+
 # Algorithm 1, seven frictionless fingers: restarts x points of completion masks held at once.
 MASK_BUDGET = 1 << 26
 

@@ -19,7 +19,6 @@ import os
 import re
 import time
 
-
 from jaxgrasp._src.checks import check_count
 from jaxgrasp._src.contact import ContactModel
 from jaxgrasp._src.errors import InputError
@@ -45,8 +44,10 @@ class Cell:
         """A file name that identifies the cell (the object path is hashed, not spelled out)."""
         stem = re.sub(r"[^A-Za-z0-9]+", "-", os.path.splitext(os.path.basename(self.object))[0])
         tag = hashlib.sha1(self.object.encode()).hexdigest()[:6]
-        return (f"{stem}-{tag}_f{self.fingers}_mu{self.mu:g}_m{self.cone_edges}_"
-                f"{self.strategy}_s{self.seed}_r{self.restarts}")
+        return (
+            f"{stem}-{tag}_f{self.fingers}_mu{self.mu:g}_m{self.cone_edges}_"
+            f"{self.strategy}_s{self.seed}_r{self.restarts}"
+        )
 
 
 def parse_model(text) -> ContactModel:
@@ -58,12 +59,14 @@ def parse_model(text) -> ContactModel:
         fingers, mu = int(parts[0]), float(parts[1])
         edges = int(parts[2]) if len(parts) == 3 else 8
     except ValueError:
-        raise InputError(f"a model is FINGERS:MU[:CONE_EDGES], like 7:0 or 4:0.2:8; got {text!r}") from None
+        raise InputError(
+            f"a model is FINGERS:MU[:CONE_EDGES], like 7:0 or 4:0.2:8; got {text!r}"
+        ) from None
     return ContactModel(fingers, mu, edges)
 
 
 def parse_seeds(spec):
-    """"0:4" -> [0, 1, 2, 3]; "1,5,9" or a list -> those seeds."""
+    """ "0:4" -> [0, 1, 2, 3]; "1,5,9" or a list -> those seeds."""
     if isinstance(spec, (list, tuple)):
         values = list(spec)
     elif isinstance(spec, int):
@@ -77,13 +80,17 @@ def parse_seeds(spec):
             else:
                 values = [int(x) for x in text.split(",")]
         except ValueError:
-            raise InputError(f"seeds are START:STOP or a comma-separated list, got {spec!r}") from None
+            raise InputError(
+                f"seeds are START:STOP or a comma-separated list, got {spec!r}"
+            ) from None
     if not values or not all(isinstance(v, int) and not isinstance(v, bool) for v in values):
         raise InputError(f"seeds must be a non-empty list of integers, got {spec!r}")
     return values
 
 
-def sweep_grid(objects, models=None, strategies=None, seeds="0:1", restarts: int = 32) -> list[Cell]:
+def sweep_grid(
+    objects, models=None, strategies=None, seeds="0:1", restarts: int = 32
+) -> list[Cell]:
     """The cells of a sweep, in grid order (objects, then models, strategies, seeds).
 
     Args:
@@ -107,12 +114,14 @@ def sweep_grid(objects, models=None, strategies=None, seeds="0:1", restarts: int
             raise InputError(f"strategy must be best or first, got {s!r}")
     restarts = check_count(restarts, "restarts")
     grid = itertools.product(objects, models, strategies, parse_seeds(seeds))
-    return [Cell(str(o), model.fingers, model.mu, model.cone_edges, s, seed, restarts)
-            for o, model, s, seed in grid]
+    return [
+        Cell(str(o), model.fingers, model.mu, model.cone_edges, s, seed, restarts)
+        for o, model, s, seed in grid
+    ]
 
 
 def read_sweep_config(path: str | os.PathLike) -> list[Cell]:
-    """A TOML sweep file with the command's keys: objects, model (list), strategy, seeds, restarts."""
+    """The cells of a TOML sweep file: keys objects, model (a list), strategy, seeds, restarts."""
     import tomllib
 
     try:
@@ -125,11 +134,18 @@ def read_sweep_config(path: str | os.PathLike) -> list[Cell]:
     known = {"objects", "model", "models", "strategy", "strategies", "seeds", "restarts"}
     unknown = set(conf) - known
     if unknown:
-        raise InputError(f"unknown keys in {path}: {', '.join(sorted(unknown))} (known: {', '.join(sorted(known))})")
+        raise InputError(
+            f"unknown keys in {path}: {', '.join(sorted(unknown))} "
+            f"(known: {', '.join(sorted(known))})"
+        )
     listify = lambda v: v if isinstance(v, list) else str(v).split(",")  # noqa: E731
-    return sweep_grid(listify(conf.get("objects", [])), listify(conf.get("models", conf.get("model", ["7:0"]))),
-                listify(conf.get("strategies", conf.get("strategy", ["best"]))),
-                conf.get("seeds", "0:1"), conf.get("restarts", 32))
+    return sweep_grid(
+        listify(conf.get("objects", [])),
+        listify(conf.get("models", conf.get("model", ["7:0"]))),
+        listify(conf.get("strategies", conf.get("strategy", ["best"]))),
+        conf.get("seeds", "0:1"),
+        conf.get("restarts", 32),
+    )
 
 
 @functools.lru_cache(maxsize=8)
@@ -149,8 +165,14 @@ def run_cell(cell: Cell) -> tuple[dict, dict]:
     res = jg.synthesize(obj, model, restarts=cell.restarts, seed=cell.seed, strategy=cell.strategy)
     seconds = (time.perf_counter() - start) / cell.restarts
     doc = res.to_dict()
-    rows = table_rows(doc, cell=cell.name, object=cell.object, strategy=cell.strategy,
-                      seed=cell.seed, seconds=seconds)
+    rows = table_rows(
+        doc,
+        cell=cell.name,
+        object=cell.object,
+        strategy=cell.strategy,
+        seed=cell.seed,
+        seconds=seconds,
+    )
     return rows, doc
 
 
@@ -166,15 +188,25 @@ def _rebuild_table(out, cells):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    parts = [pq.read_table(os.path.join(out, "cells", c.name + ".parquet")) for c in cells
-             if os.path.exists(os.path.join(out, "cells", c.name + ".parquet"))]
+    parts = [
+        pq.read_table(os.path.join(out, "cells", c.name + ".parquet"))
+        for c in cells
+        if os.path.exists(os.path.join(out, "cells", c.name + ".parquet"))
+    ]
     table = pa.concat_tables(parts) if parts else arrow_table({c: [] for c in COLUMNS})
     write_atomic(os.path.join(out, "restarts.parquet"), lambda tmp: pq.write_table(table, tmp))
     return table
 
 
-def sweep(cells: list[Cell], out: str | os.PathLike, *, executor: str = "local",
-          scheduler: str | None = None, workers: int = 2, progress: bool = True):
+def sweep(
+    cells: list[Cell],
+    out: str | os.PathLike,
+    *,
+    executor: str = "local",
+    scheduler: str | None = None,
+    workers: int = 2,
+    progress: bool = True,
+):
     """Runs the cells not yet done in `out`, writes their files and the table.
 
     Args:
@@ -193,11 +225,16 @@ def sweep(cells: list[Cell], out: str | os.PathLike, *, executor: str = "local",
         raise InputError("the sweep lists the same cell twice")
     os.makedirs(os.path.join(out, "cells"), exist_ok=True)
     for stale in os.listdir(os.path.join(out, "cells")):
-        if stale.startswith(".tmp-"):          # left by a killed run: never a result
+        if stale.startswith(".tmp-"):  # left by a killed run: never a result
             os.unlink(os.path.join(out, "cells", stale))
     todo = [c for c in cells if not os.path.exists(os.path.join(out, "cells", c.name + ".parquet"))]
-    bar = _Progress(len(cells), len(cells) - len(todo), sum(c.restarts for c in cells),
-                    sum(c.restarts for c in cells) - sum(c.restarts for c in todo), progress)
+    bar = _Progress(
+        len(cells),
+        len(cells) - len(todo),
+        sum(c.restarts for c in cells),
+        sum(c.restarts for c in cells) - sum(c.restarts for c in todo),
+        progress,
+    )
     try:
         for cell, (rows, doc) in _results(todo, executor, scheduler, workers):
             _save_cell(out, cell, rows, doc)
@@ -216,11 +253,14 @@ def _results(todo, executor, scheduler, workers):
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
-        raise InputError("--executor dask needs dask.distributed: pip install 'jaxgrasp[dask]'") from None
+        raise InputError(
+            "--executor dask needs dask.distributed: pip install 'jaxgrasp[dask]'"
+        ) from None
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        )
     try:
         with Client(scheduler or cluster) as client:
             futures = {client.submit(run_cell, cell, pure=False): cell for cell in todo}
@@ -241,8 +281,13 @@ class _Progress:
         if enabled:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=restarts_total, initial=restarts_done, unit="restart",
-                            desc="sweep", dynamic_ncols=True)
+            self.bar = tqdm(
+                total=restarts_total,
+                initial=restarts_done,
+                unit="restart",
+                desc="sweep",
+                dynamic_ncols=True,
+            )
         self.cells, self.done = cells, done
         self._describe()
 
@@ -259,5 +304,3 @@ class _Progress:
     def close(self):
         if self.bar is not None:
             self.bar.close()
-
-

@@ -19,10 +19,19 @@ INITIAL_CHOICES = ("random", "best")
 
 
 @compilation.x64
-def synthesize(obj: GraspObject, model: ContactModel, *, restarts: int = 64, seed: int = 0,
-               initial: str = "random", strategy: str = "best", mode: str = "any",
-               max_iter_fc: int = 1000, max_iter_opt: int = 200,
-               first_restart: int = 0) -> SynthesisResult:
+def synthesize(
+    obj: GraspObject,
+    model: ContactModel,
+    *,
+    restarts: int = 64,
+    seed: int = 0,
+    initial: str = "random",
+    strategy: str = "best",
+    mode: str = "any",
+    max_iter_fc: int = 1000,
+    max_iter_opt: int = 200,
+    first_restart: int = 0,
+) -> SynthesisResult:
     """Algorithm 1, then Algorithm 2 from one of each restart's FC grasps.
 
     Args:
@@ -44,19 +53,36 @@ def synthesize(obj: GraspObject, model: ContactModel, *, restarts: int = 64, see
     check_choice(initial, "initial", INITIAL_CHOICES)
     start = time.perf_counter()
     compiled_before = compilation.compile_seconds()
-    fc = find_fc_grasps(obj, model, restarts=restarts, seed=seed, mode=mode,
-                        max_iter=max_iter_fc, first_restart=first_restart)
+    fc = find_fc_grasps(
+        obj,
+        model,
+        restarts=restarts,
+        seed=seed,
+        mode=mode,
+        max_iter=max_iter_fc,
+        first_restart=first_restart,
+    )
     grasps = fc.grasps if initial == "random" else _best_completions(obj, model, fc)
     compile_1 = compilation.compile_seconds() - compiled_before
     middle = time.perf_counter()
     opt = optimize(obj, model, grasps, strategy=strategy, max_iter=max_iter_opt)
     end = time.perf_counter()
     compile_s = compilation.compile_seconds() - compiled_before
-    timing = {"compile_s": compile_s, "alg1_s": middle - start - compile_1,
-              "alg2_s": end - middle - (compile_s - compile_1), "total_s": end - start}
-    settings = {"seed": int(seed), "strategy": strategy, "mode": mode, "initial": initial,
-                "max_iter_fc": int(max_iter_fc), "max_iter_opt": int(max_iter_opt),
-                "first_restart": int(first_restart)}
+    timing = {
+        "compile_s": compile_s,
+        "alg1_s": middle - start - compile_1,
+        "alg2_s": end - middle - (compile_s - compile_1),
+        "total_s": end - start,
+    }
+    settings = {
+        "seed": int(seed),
+        "strategy": strategy,
+        "mode": mode,
+        "initial": initial,
+        "max_iter_fc": int(max_iter_fc),
+        "max_iter_opt": int(max_iter_opt),
+        "first_restart": int(first_restart),
+    }
     return SynthesisResult(obj, model, fc, opt, grasps, timing, int(first_restart), settings)
 
 
