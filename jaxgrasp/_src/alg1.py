@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import linprog
 
-from jaxgrasp._src import batching, compilation
+from jaxgrasp._src import batching, compilation, progress
 from jaxgrasp._src.checks import check_choice, check_count
 from jaxgrasp._src.contact import ContactModel, object_wrenches
 from jaxgrasp._src.errors import InputError
@@ -478,9 +478,13 @@ def _simplex_restarts(table, keys, max_iter):
 def _cone_restarts(table, keys, size, mode, max_iter):
     """Every other model: one host loop per restart (Qhull per iteration), on every core."""
     normal_wrenches = jnp.asarray(table.mean(axis=1))
-    runs = batching.thread_map(
-        lambda key: _cone_search(table, normal_wrenches, key, size, mode, max_iter), keys
-    )
+
+    def one(key):
+        run = _cone_search(table, normal_wrenches, key, size, mode, max_iter)
+        progress.report(1)
+        return run
+
+    runs = batching.thread_map(one, keys)
     base, c2, iterations, status = (np.array(x) for x in zip(*runs))
     return base, [np.flatnonzero(row) for row in c2], iterations, status
 

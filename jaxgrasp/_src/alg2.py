@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp._src import batching, compilation
+from jaxgrasp._src import batching, compilation, progress
 from jaxgrasp._src.checks import check_choice, check_count, check_grasps
 from jaxgrasp._src.contact import ContactModel, object_wrenches
 from jaxgrasp._src.objects import GraspObject
@@ -244,9 +244,13 @@ def _hull_restarts(table, grasps, first, max_iter):
     from jaxgrasp._src.alg2_hull import hull_optimize
 
     table_j = jnp.asarray(table)
-    runs = batching.thread_map(
-        lambda grasp: hull_optimize(table, grasp, first, max_iter, table_j), grasps
-    )
+
+    def one(grasp):
+        run = hull_optimize(table, grasp, first, max_iter, table_j)
+        progress.report(1)
+        return run
+
+    runs = batching.thread_map(one, grasps)
     return np.array([grasp for grasp, _ in runs]), [history for _, history in runs]
 
 

@@ -9,6 +9,7 @@ import jax
 import numpy as np
 import threadpoolctl
 
+from jaxgrasp._src import progress
 from jaxgrasp._src.sizes import RESTART_CHUNK
 
 # One thread per core: JAX releases the GIL while an executable runs, and so does Qhull for
@@ -37,7 +38,9 @@ def map_chunks(kernel, rows):
         padded = np.concatenate([part, np.repeat(part[:1], RESTART_CHUNK - len(part), axis=0)])
         active = np.arange(RESTART_CHUNK) < len(part)
         out = kernel(jax.numpy.asarray(padded), jax.numpy.asarray(active))
-        return jax.tree_util.tree_map(lambda x: np.asarray(x)[: len(part)], out)
+        out = jax.tree_util.tree_map(lambda x: np.asarray(x)[: len(part)], out)
+        progress.report(len(part))
+        return out
 
     outs = thread_map(one, [p for p in parts if len(p)])
     return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
@@ -58,8 +61,13 @@ def thread_map(fn, items):
 
     if WORKERS == 1 or len(items) < 2:
         return [one(x) for x in items]
-    with (
-        threadpoolctl.threadpool_limits(limits=1, user_api="blas"),
-        concurrent.futures.ThreadPoolExecutor(WORKERS) as pool,
-    ):
-        return list(pool.map(one, items))
+    with threadpoolctl.threadpool_limits(limits=1, user_api="blas"):
+        pool = concurrent.futures.ThreadPoolExecutor(WORKERS)
+        try:
+            results = list(pool.map(one, items))
+        except BaseException:
+            # Ctrl-C: drop the items not started rather than wait for all of them.
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
+        return results

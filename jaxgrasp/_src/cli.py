@@ -105,6 +105,11 @@ def _parser():
         metavar="result.json",
         help="write the jaxgrasp.result/1 JSON file here",
     )
+    synth.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress bar (none either when stderr is no terminal)",
+    )
 
     sweep = sub.add_parser(
         "sweep",
@@ -189,6 +194,7 @@ def _synth(args):
         initial=args.initial,
         strategy=args.strategy,
         mode=args.mode,
+        progress=not args.quiet and sys.stderr.isatty(),
     )
     print(result.summary())
     if args.out:
@@ -282,9 +288,22 @@ def main(argv=None):
     except InputError as err:
         print(f"jaxgrasp: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # Result files are written under a temporary name and renamed, so none is partial.
+        print("jaxgrasp: interrupted: no result file written", file=sys.stderr)
+        return INTERRUPTED
     return 0
+
+
+INTERRUPTED = 130  # the shell's status for a command ended by Ctrl-C (128 + SIGINT)
 
 
 def entry():
     """Console-script entry point."""
-    sys.exit(main())
+    status = main()
+    if status == INTERRUPTED:
+        # Leave now: a normal exit would wait for the worker threads to finish their restarts.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    sys.exit(status)

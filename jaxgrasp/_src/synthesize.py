@@ -9,9 +9,10 @@ import numpy as np
 from jaxgrasp._src import compilation
 from jaxgrasp._src.alg1 import find_fc_grasps
 from jaxgrasp._src.alg2 import optimize
-from jaxgrasp._src.checks import check_choice
+from jaxgrasp._src.checks import check_choice, check_count
 from jaxgrasp._src.contact import ContactModel
 from jaxgrasp._src.objects import GraspObject
+from jaxgrasp._src.progress import bar
 from jaxgrasp._src.quality import grasp_qualities
 from jaxgrasp._src.results import SynthesisResult, completion_grasps
 
@@ -31,6 +32,7 @@ def synthesize(
     max_iter_fc: int = 1000,
     max_iter_opt: int = 200,
     first_restart: int = 0,
+    progress: bool = False,
 ) -> SynthesisResult:
     """Algorithm 1, then Algorithm 2 from one of each restart's FC grasps.
 
@@ -41,6 +43,7 @@ def synthesize(
       initial: the completion Algorithm 2 starts from: "random" (a seeded choice, that of
         find_fc_grasps) or "best" (the highest quality).
       strategy: as optimize; max_iter_opt: its max_iter.
+      progress: show a bar of restarts done on stderr (each algorithm in turn) while it runs.
     Returns:
       SynthesisResult.
 
@@ -51,21 +54,24 @@ def synthesize(
       True
     """
     check_choice(initial, "initial", INITIAL_CHOICES)
+    restarts = check_count(restarts, "restarts")
     start = time.perf_counter()
     compiled_before = compilation.compile_seconds()
-    fc = find_fc_grasps(
-        obj,
-        model,
-        restarts=restarts,
-        seed=seed,
-        mode=mode,
-        max_iter=max_iter_fc,
-        first_restart=first_restart,
-    )
+    with bar("Algorithm 1", restarts, progress):
+        fc = find_fc_grasps(
+            obj,
+            model,
+            restarts=restarts,
+            seed=seed,
+            mode=mode,
+            max_iter=max_iter_fc,
+            first_restart=first_restart,
+        )
     grasps = fc.grasps if initial == "random" else _best_completions(obj, model, fc)
     compile_1 = compilation.compile_seconds() - compiled_before
     middle = time.perf_counter()
-    opt = optimize(obj, model, grasps, strategy=strategy, max_iter=max_iter_opt)
+    with bar("Algorithm 2", int(fc.found.sum()), progress):
+        opt = optimize(obj, model, grasps, strategy=strategy, max_iter=max_iter_opt)
     end = time.perf_counter()
     compile_s = compilation.compile_seconds() - compiled_before
     timing = {
