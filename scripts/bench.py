@@ -1,7 +1,8 @@
 """Benchmark of jaxgrasp against plain NumPy/SciPy references (scripts/bench_reference.py).
 
-    python scripts/bench.py [--quick] [--only W1,W2,W3,W4] [--repeats 3] [--ref-budget 60]
-                            [--w2-restarts 100] [--w2-repeats 1] [--json PATH]
+    python scripts/bench.py [--quick] [--only W1,W2,W3,W3-cold,W4,W5,W6] [--repeats 3]
+                            [--ref-budget 60] [--w2-restarts 100] [--w2-repeats 1]
+                            [--w5-restarts 100] [--json PATH]
 
 Workloads (full sizes; --quick shrinks the restarts and subsamples the objects, and only checks
 that everything runs: CI uses it and asserts nothing about time):
@@ -15,8 +16,15 @@ that everything runs: CI uses it and asserts nothing about time):
       restart over N = 1.6k (box), 4.75k (knight), 16k (YCB cracker box), 62.5k (original
       knight) and 330k points (the original knight subdivided by trimesh: see subdivided_knight).
       W3 also runs 1000 restarts once, for its peak memory.
+  W3-cold  what a user waits for: `jaxgrasp synth` on the original knight, 200 restarts, run as
+      a process (start to exit, import and loading included) after one warm-up run that fills
+      the persistent compilation cache; the median of --repeats runs. Beside it, W3's in-process
+      figure (after compilation) is the warm one.
   W4  jg.quality throughput: 100,000 random 7-finger frictionless grasps and 10,000 random
       4-finger frictional (mu 0.2, m 8) grasps on the knight, against a ConvexHull loop.
+  W5  "knight", mu 0.5, 8 cone edges, 3 fingers, --w5-restarts (100) restarts, "first".
+  W6  the YCB power drill (16,384 faces, not watertight), mu 0.5, 8 cone edges, 4 fingers,
+      --w5-restarts (100) restarts, "first".
 
 Each workload runs in a fresh worker process, so that its peak memory is its own: "peak RSS" is
 the worker's resident-set high-water (resource.getrusage ru_maxrss) when the jaxgrasp timings
@@ -58,7 +66,8 @@ sys.path.insert(0, HERE)
 MESHES = os.path.join(HERE, "..", "data", "meshes")  # the repository's meshes (data/README.md)
 ORIGINAL_KNIGHT = os.path.join(MESHES, "knight", "staunton_knight_original.stl")
 CRACKER_BOX = os.path.join(MESHES, "ycb", "003_cracker_box", "textured.obj")
-WORKLOADS = ("W1", "W2", "W3", "W4")
+POWER_DRILL = os.path.join(MESHES, "ycb", "035_power_drill", "textured.obj")
+WORKLOADS = ("W1", "W2", "W3", "W3-cold", "W4", "W5", "W6")
 QUALITY_RTOL = 1e-9
 
 
@@ -342,6 +351,89 @@ def w3_scaling(args):
     return [], scaling
 
 
+def w3_cold(args):
+    """The command as a user runs it, in a child process: start to exit, with a warm cache."""
+    source = "knight" if args.quick else ORIGINAL_KNIGHT
+    restarts = 16 if args.quick else 200
+    command = [
+        sys.executable,
+        "-m",
+        "jaxgrasp",
+        "synth",
+        source,
+        "--restarts",
+        str(restarts),
+        "--quiet",
+    ]
+    walls, out = [], ""
+    for i in range(1 + max(1, args.repeats)):  # the first fills the persistent cache
+        start = time.perf_counter()
+        done = subprocess.run(command, capture_output=True, text=True, check=True)
+        walls.append(time.perf_counter() - start)
+        out = done.stdout
+        log(f"  [W3-cold] run {i + 1}: {walls[-1]:.2f} s{' (warm-up)' if i == 0 else ''}")
+    n_points = int(out.split(" points,")[0].rsplit(" ", 1)[-1])
+    final = float(out.split("quality  final:   mean ")[1].split()[0])
+    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+    return [
+        dict(
+            workload="W3-cold",
+            object=short(source),
+            n_points=n_points,
+            fingers=7,
+            mu=0.0,
+            cone_edges=8,
+            strategy="best",
+            restarts=restarts,
+            phase="command (process)",
+            compile_s=None,
+            first_call_s=walls[0],
+            calls_s=[round(w, 3) for w in walls[1:]],
+            run_s=median(walls[1:]),
+            peak_rss_mib=children,
+            mean_final_q=final,
+        )
+    ]
+
+
+def w5(args):
+    import jaxgrasp as jg
+
+    obj = load("knight", 80, args.quick)
+    model = jg.ContactModel(3, mu=0.5, cone_edges=8)
+    restarts = 2 if args.quick else args.w5_restarts
+    return synth_rows(
+        "W5",
+        obj,
+        model,
+        restarts,
+        "first",
+        args,
+        args.ref_budget,
+        repeats=args.w2_repeats,
+        label="W5 first",
+    )
+
+
+def w6(args):
+    import jaxgrasp as jg
+
+    obj = load(POWER_DRILL, 200, args.quick)
+    model = jg.ContactModel(4, mu=0.5, cone_edges=8)
+    restarts = 2 if args.quick else args.w5_restarts
+    return synth_rows(
+        "W6",
+        obj,
+        model,
+        restarts,
+        "first",
+        args,
+        args.ref_budget,
+        repeats=args.w2_repeats,
+        label="W6 first",
+    )
+
+
 def random_grasps(rng, n_points, count, fingers):
     """(count, fingers) uniform random grasps with distinct contacts in each row."""
     g = rng.integers(0, n_points, (count, fingers))
@@ -552,7 +644,17 @@ def print_tables(rows, scaling):
 
 
 def worker(args):
-    out = {"W1": w1, "W2": w2, "W3": w3, "W3-scaling": w3_scaling, "W4": w4}[args.worker](args)
+    workers = {
+        "W1": w1,
+        "W2": w2,
+        "W3": w3,
+        "W3-scaling": w3_scaling,
+        "W3-cold": w3_cold,
+        "W4": w4,
+        "W5": w5,
+        "W6": w6,
+    }
+    out = workers[args.worker](args)
     rows, scaling = out if isinstance(out, tuple) else (out, [])
     with open(args.worker_out, "w") as f:
         json.dump({"rows": rows, "scaling": scaling}, f)
@@ -575,7 +677,8 @@ def main():
         help="seconds for each reference (default 60, --quick 3; 0: none)",
     )
     parser.add_argument("--w2-restarts", type=int, default=100)
-    parser.add_argument("--w2-repeats", type=int, default=1, help="timed W2 runs (they are slow)")
+    parser.add_argument("--w2-repeats", type=int, default=1, help="timed W2, W5, W6 runs (slow)")
+    parser.add_argument("--w5-restarts", type=int, default=100, help="restarts of W5 and W6")
     parser.add_argument("--json", default=None, help="also write the rows here")
     parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--worker-out", default=None, help=argparse.SUPPRESS)
@@ -586,7 +689,10 @@ def main():
         args.repeats = 1 if args.quick else 3
     if args.worker:
         return worker(args)
-    chosen = [w.strip().upper() for w in args.only.split(",") if w.strip()]
+    canonical = {w.upper(): w for w in WORKLOADS}
+    chosen = [
+        canonical.get(w.strip().upper(), w.strip()) for w in args.only.split(",") if w.strip()
+    ]
     unknown = [w for w in chosen if w not in WORKLOADS]
     if unknown:
         parser.error(f"unknown workloads {unknown}: choose from {', '.join(WORKLOADS)}")

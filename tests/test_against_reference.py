@@ -21,6 +21,7 @@ from reference import (
 )
 
 import jaxgrasp as jg
+from jaxgrasp._src.results import completion_grasps
 
 QRTOL = 1e-9  # qualities agree to this relative tolerance
 
@@ -149,13 +150,13 @@ def test_batch_quality_on_fc_and_random_grasps(source, params):
     tab = table(obj, model)
     rng = np.random.default_rng(5)
     fc = jg.find_fc_grasps(obj, model, restarts=16 if model.simplex else 4, seed=0)
-    grasps = [
-        np.append(fc.bases[r], c)
-        for r in np.flatnonzero(fc.found)
-        for c in rng.choice(fc.completions[r], min(100, len(fc.completions[r])), replace=False)
+    picked = [
+        completion_grasps(fc.bases[r], rng.choice(c, min(100, len(c)), replace=False))
+        for r, c in enumerate(fc.completions)
+        if fc.found[r]
     ]
-    grasps += [rng.choice(obj.n_points, model.fingers, replace=False) for _ in range(150)]
-    grasps = np.array(grasps)
+    randoms = [rng.choice(obj.n_points, model.fingers, replace=False) for _ in range(150)]
+    grasps = np.concatenate([*picked, np.array(randoms)])
     q = jg.quality(obj, model, grasps)
     expected = np.array([ref_quality(tab[g].reshape(-1, 6)) for g in grasps])
     callable_ = ~((expected > 0) & (expected < 1e-9))  # too close to the boundary to call
@@ -366,12 +367,10 @@ def _rotation(rng):
 
 def _fc_grasps(fc, per_restart=8):
     """(k, n) FC grasps: each restart's base with several of its completions."""
-    G = [
-        np.r_[fc.bases[r], c]
-        for r in np.flatnonzero(fc.found)
-        for c in fc.completions[r][:per_restart]
-    ]
-    return np.array(G)
+    found = np.flatnonzero(fc.found)
+    return np.concatenate(
+        [completion_grasps(fc.bases[r], fc.completions[r][:per_restart]) for r in found]
+    )
 
 
 @pytest.mark.parametrize("which", ["frictionless", "frictional"])

@@ -19,6 +19,7 @@ import typing
 import jax
 import jax.numpy as jnp
 import numpy as np
+from numpy.typing import ArrayLike
 
 from jaxgrasp._src import batching, compilation, progress
 from jaxgrasp._src.checks import check_choice, check_count, check_grasps
@@ -182,7 +183,12 @@ def _simplex_chunk(first, max_iter, wrenches_t, grasps, active):
 
 @compilation.x64
 def optimize(
-    obj: GraspObject, model: ContactModel, grasps, *, strategy: str = "best", max_iter: int = 200
+    obj: GraspObject,
+    model: ContactModel,
+    grasps: ArrayLike,
+    *,
+    strategy: str = "best",
+    max_iter: int = 200,
 ) -> OptResult:
     """Algorithm 2 from each initial grasp.
 
@@ -216,13 +222,17 @@ def optimize(
         for r, history in zip(live, live_histories):
             histories[r] = history
     quality = np.zeros(len(g))
-    quality[live] = grasp_qualities(obj, model, finals[live], table)
     if model.simplex and len(live):
         # The kernel's own qualities come from a 7x7 inverse; the reported initial and final
         # ones from the quality kernel, as jg.quality gives them, so that a grasp no swap
         # improved keeps exactly its quality.
+        quality[live] = grasp_qualities(obj, model, finals[live], table)
         for r, q in zip(live, grasp_qualities(obj, model, g[live], table)):
             histories[r][0] = q
+    else:
+        # The hull path's history already holds ball_radius(hull(...)) of its grasps, the very
+        # computation jg.quality makes for a force-closure grasp (and 0 for the others).
+        quality[live] = [histories[r][-1] for r in live]
     return _assemble(finals, quality, histories, np.shape(grasps))
 
 

@@ -10,12 +10,17 @@ from __future__ import annotations
 import dataclasses
 import importlib.resources
 import os
+import typing
 import warnings
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from jaxgrasp._src import pointcloud
 from jaxgrasp._src.errors import InputError
+
+if typing.TYPE_CHECKING:  # imported where it is used: loading trimesh takes a while
+    import trimesh
 
 BUILTIN_OBJECTS = ("knight", "box")
 
@@ -70,7 +75,13 @@ class GraspObject:
 
     @classmethod
     def from_points(
-        cls, points, normals, center, *, torque_scale: float | None = None, source: str = "points"
+        cls,
+        points: ArrayLike,
+        normals: ArrayLike,
+        center: ArrayLike,
+        *,
+        torque_scale: float | None = None,
+        source: str = "points",
     ) -> GraspObject:
         """An object from a point cloud with inward normals.
 
@@ -108,7 +119,11 @@ class GraspObject:
 
 
 def load_object(
-    source, *, center=None, torque_scale: float | None = None, normals_k: int = pointcloud.NORMALS_K
+    source: str | os.PathLike | trimesh.Trimesh,
+    *,
+    center: ArrayLike | None = None,
+    torque_scale: float | None = None,
+    normals_k: int = pointcloud.NORMALS_K,
 ) -> GraspObject:
     """Loads an object to grasp: a mesh or a point cloud.
 

@@ -15,6 +15,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+from numpy.typing import ArrayLike
 
 from jaxgrasp._src import batching, compilation
 from jaxgrasp._src.checks import check_grasps
@@ -131,7 +132,9 @@ def _separated(wrenches):
     return jax.vmap(one)(wrenches)
 
 
-def force_directions(obj: GraspObject, model: ContactModel, contacts=None) -> np.ndarray:
+def force_directions(
+    obj: GraspObject, model: ContactModel, contacts: ArrayLike | None = None
+) -> np.ndarray:
     """Unit force directions of each contact's primitive wrenches (the friction cone's edges).
 
     Args:
@@ -151,14 +154,14 @@ def force_directions(obj: GraspObject, model: ContactModel, contacts=None) -> np
     return edge_directions(obj.normals[idx], model)
 
 
-def grasp_wrenches(obj: GraspObject, model: ContactModel, grasp) -> np.ndarray:
+def grasp_wrenches(obj: GraspObject, model: ContactModel, grasp: ArrayLike) -> np.ndarray:
     """(n*m, 6) float64 primitive wrenches of one grasp (n,), contact-major: (force, torque / ρ)."""
     g = check_grasps(obj, model, grasp)
     return object_wrenches(obj, model)[g].reshape(-1, 6)
 
 
 @compilation.x64
-def quality(obj: GraspObject, model: ContactModel, grasps) -> np.ndarray:
+def quality(obj: GraspObject, model: ContactModel, grasps: ArrayLike) -> np.ndarray:
     """Largest-ball quality of grasps.
 
     Args:
@@ -180,7 +183,7 @@ def quality(obj: GraspObject, model: ContactModel, grasps) -> np.ndarray:
     return grasp_qualities(obj, model, g.reshape(-1, model.fingers)).reshape(g.shape[:-1])
 
 
-def is_force_closure(obj: GraspObject, model: ContactModel, grasps) -> np.ndarray:
+def is_force_closure(obj: GraspObject, model: ContactModel, grasps: ArrayLike) -> np.ndarray:
     """(...) bool: whether the origin is strictly inside each grasp's (..., fingers) wrench hull."""
     return quality(obj, model, grasps) > 0
 

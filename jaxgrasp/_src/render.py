@@ -9,10 +9,14 @@ from __future__ import annotations
 
 import math
 import os
+import typing
 
 import numpy as np
 
 from jaxgrasp._src.errors import InputError
+
+if typing.TYPE_CHECKING:  # imported where it is used: loading trimesh takes a while
+    import trimesh
 from jaxgrasp._src.plots import DPI, label_part, matplotlib_figure, object_name
 from jaxgrasp._src.results import read_result
 
@@ -20,7 +24,11 @@ MAX_FACES = 12000  # meshes with more faces are decimated by vertex clustering f
 
 
 def show_grasp(
-    result_path: str | os.PathLike, restart: int, out_path: str | os.PathLike, *, object_mesh=None
+    result_path: str | os.PathLike,
+    restart: int,
+    out_path: str | os.PathLike,
+    *,
+    object_mesh: trimesh.Trimesh | str | os.PathLike | None = None,
 ) -> str:
     """Draws one restart's initial and final grasp side by side on the object.
 

@@ -18,11 +18,15 @@ import itertools
 import os
 import re
 import time
+import typing
 
 from jaxgrasp._src.checks import check_count
 from jaxgrasp._src.contact import ContactModel
 from jaxgrasp._src.errors import InputError
 from jaxgrasp._src.results import COLUMNS, arrow_table, table_rows, write_atomic, write_json
+
+if typing.TYPE_CHECKING:  # pyarrow is imported where it is used
+    import pyarrow
 
 EXECUTORS = ("local", "dask")
 
@@ -89,7 +93,11 @@ def parse_seeds(spec):
 
 
 def sweep_grid(
-    objects, models=None, strategies=None, seeds="0:1", restarts: int = 32
+    objects: list[str],
+    models: list[ContactModel | str] | None = None,
+    strategies: list[str] | None = None,
+    seeds: str | int | list[int] = "0:1",
+    restarts: int = 32,
 ) -> list[Cell]:
     """The cells of a sweep, in grid order (objects, then models, strategies, seeds).
 
@@ -206,7 +214,7 @@ def sweep(
     scheduler: str | None = None,
     workers: int = 2,
     progress: bool = True,
-):
+) -> pyarrow.Table:
     """Runs the cells not yet done in `out`, writes their files and the table.
 
     Args:
