@@ -113,3 +113,44 @@ def test_descending_is_a_stable_argsort(shape):
         np.fromiter(alg2_hull._descending(bounds), int),
         np.argsort(-bounds, axis=None, kind="stable"),
     )
+
+
+def test_cut_bounds_are_the_direct_bound_over_every_direction_held():
+    """Cut bounds come a block of candidates at a time and catch up with directions added while
+    the block is tried; each must equal min_u max(rest_j(u), h_c(u)) over all directions held
+    when it is asked for, computed directly."""
+    rng = np.random.default_rng(3)
+    own = rng.normal(size=(4, 8, 6))
+    facet_contacts = np.array([0, 2, 3])
+    candidate_wrenches = rng.normal(size=(300, 8, 6))
+    cuts = alg2_hull._Cuts(own, facet_contacts)
+
+    def facets(k):  # hull equations (unit normal, offset): offsets -0.1 cut a ball of 0.5
+        normals = rng.normal(size=(k, 6))
+        return np.column_stack(
+            [normals / np.linalg.norm(normals, axis=1, keepdims=True), np.full(k, -0.1)]
+        )
+
+    cuts.add(facets(40), 0.5)
+    order = iter(rng.permutation(300 * len(facet_contacts)))
+    checked = 0
+    for i, (flat, cut) in enumerate(
+        alg2_hull._cut_bounds(order, len(facet_contacts), cuts, candidate_wrenches)
+    ):
+        if i % 37 == 5:
+            cuts.add(facets(5), 0.5)  # directions added in the middle of a block
+        if i % 3:
+            continue  # not every candidate is asked
+        c, col = divmod(int(flat), len(facet_contacts))
+        rest = np.stack(
+            [
+                np.max(np.delete(own, j, axis=0) @ cuts.directions.T, axis=(0, 1))
+                for j in facet_contacts
+            ]
+        )
+        direct = np.min(
+            np.maximum(rest[col], np.max(candidate_wrenches[c] @ cuts.directions.T, axis=0))
+        )
+        np.testing.assert_allclose(cut(), direct, rtol=1e-13)
+        checked += 1
+    assert checked == 300 and len(cuts.directions) > 40 + 16

@@ -12,13 +12,22 @@ screens a candidate before its exact hull; neither changes which swap is taken.
 
 from __future__ import annotations
 
+import itertools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxgrasp._src import compilation
 from jaxgrasp._src.hull import ball_radius, closest_facet, estimate_hull, hull
-from jaxgrasp._src.sizes import BOUND_BLOCK, BOUND_CALL, BOUND_FIRST_PASS, bucket
+from jaxgrasp._src.sizes import (
+    BOUND_BLOCK,
+    BOUND_CALL,
+    BOUND_FIRST_PASS,
+    CUT_BLOCK,
+    CUTS_PER_HULL,
+    bucket,
+)
 from jaxgrasp._src.tolerances import CLASSIFY_TOL, IMPROVE_RTOL, SCREEN_RTOL
 
 
@@ -126,7 +135,8 @@ class _Cuts:
     direction along which other candidates are likely short too, and max(rest_j(u), h_c(u)) is
     an upper bound on each of their qualities like any other direction's. Skipping a candidate
     whose bound falls below best_q changes no result: it could not have improved. The bound is
-    evaluated only for the candidates the loop reaches (a few dozen of thousands).
+    evaluated only for the candidates the loop reaches, a block of them at a time (one product
+    per block, and one more per block for the directions added while it is tried).
     """
 
     def __init__(self, own, facet_contacts):
@@ -139,18 +149,46 @@ class _Cuts:
         near = equations[-equations[:, -1] <= best_q]  # facets that cut the ball
         if len(near) == 0:
             return
-        near = near[:, :6]  # (K, 6)
+        # The nearest few: any subset of directions bounds, and the nearest cut deepest.
+        near = near[np.argsort(-near[:, -1], kind="stable")[:CUTS_PER_HULL], :6]  # (K, 6)
         self.directions = np.concatenate([self.directions, near])
         self.rest = np.concatenate(
             [self.rest, _rest_support(self.own, near, self.facet_contacts)], axis=1
         )
 
-    def bound(self, wrenches, col):
-        """The cut bound on replacing contact facet_contacts[col] by a point's (m, 6) wrenches."""
-        if len(self.directions) == 0:
-            return np.inf
-        support = np.max(wrenches @ self.directions.T, axis=0)  # (K,)
-        return float(np.min(np.maximum(self.rest[col], support)))
+    def bounds(self, wrenches, cols, start=0):
+        """(B,) cut bounds on replacing contacts facet_contacts[cols] (B,) by points' (B, m, 6)
+        wrenches, over the directions from `start` on (inf where there are none)."""
+        directions = self.directions[start:]
+        if len(directions) == 0:
+            return np.full(len(cols), np.inf)
+        support = np.max(wrenches @ directions.T, axis=1)  # (B, K)
+        return np.min(np.maximum(self.rest[cols, start:], support), axis=1)
+
+
+def _cut_bounds(order, n_cols, cuts, candidate_wrenches):
+    """Yields (flat index, cut()) in `order`: cut() is the candidate's cut bound over every
+    direction `cuts` holds when it is called. The bounds are computed for CUT_BLOCK candidates
+    at a time, and brought up to date with the directions added since, only for the candidates
+    not yet yielded."""
+    while True:
+        block = np.fromiter(itertools.islice(order, CUT_BLOCK), dtype=np.int64)
+        if len(block) == 0:
+            return
+        c, cols = np.divmod(block, n_cols)
+        wrenches = candidate_wrenches[c]
+        values = cuts.bounds(wrenches, cols)
+        seen = len(cuts.directions)
+        for i in range(len(block)):
+
+            def cut(i=i):
+                nonlocal seen
+                if len(cuts.directions) > seen:  # directions added since: the rest catch up
+                    values[i:] = np.minimum(values[i:], cuts.bounds(wrenches[i:], cols[i:], seen))
+                    seen = len(cuts.directions)
+                return values[i]
+
+            yield block[i], cut
 
 
 def _descending(bounds):
@@ -201,11 +239,13 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
         bounds = candidate_bounds(table_j, own, candidates, facet_contacts, directions, threshold)
         best_q, best, best_hull = threshold, None, None
         cuts = _Cuts(own, facet_contacts)
-        for flat in _descending(bounds):
+        for flat, cut in _cut_bounds(
+            _descending(bounds), len(facet_contacts), cuts, candidate_wrenches
+        ):
             c, col = divmod(int(flat), len(facet_contacts))
             if bounds[c, col] <= best_q:
                 break  # no remaining bound can win
-            if cuts.bound(candidate_wrenches[c], col) <= best_q * (1 - SCREEN_RTOL):
+            if cut() <= best_q * (1 - SCREEN_RTOL):
                 continue  # a facet of an earlier candidate rules it out
             trial = grasp.copy()
             trial[facet_contacts[col]] = candidates[c]

@@ -35,6 +35,11 @@ BOUND_BLOCK = 128
 BOUND_CALL = 512
 BOUND_FIRST_PASS = 256
 
+# Frictional Algorithm 2, cutting planes: candidates whose cut bounds are computed in one product,
+# and the facets (nearest the origin) that each losing candidate's hull adds as directions.
+CUT_BLOCK = 128
+CUTS_PER_HULL = 16
+
 # Quality of 6-simplices: simplices per vectorised block (its [D | I] stays in cache) and per call.
 SIMPLEX_BLOCK = 256
 SIMPLEX_CALL = 1 << 13
