@@ -254,17 +254,18 @@ def _show(args):
 
 def _source_mesh(result_path):
     """The mesh a result came from, when it can still be found (a built-in or a file that is
-    there): triangles read better than the result's points. None otherwise."""
+    there, and is a mesh): triangles read better than the result's points. None otherwise."""
     import json
 
     import jaxgrasp as jg
     from jaxgrasp._src.objects import BUILTIN_OBJECTS
+    from jaxgrasp._src.pointcloud import is_cloud_file
 
     try:
         with open(result_path) as f:
             obj = json.load(f)["object"]
         source = obj["source"]
-        if source in BUILTIN_OBJECTS or os.path.isfile(source):
+        if source in BUILTIN_OBJECTS or (os.path.isfile(source) and not is_cloud_file(source)):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 loaded = jg.load_object(source)
