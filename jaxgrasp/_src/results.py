@@ -219,7 +219,10 @@ class SynthesisResult:
             ]
         else:
             statuses, counts = np.unique(self.fc.status, return_counts=True)
-            lines.append("no FC grasp: " + ", ".join(f"{s} x{c}" for s, c in zip(statuses, counts)))
+            lines.append(
+                "no FC grasp: "
+                + ", ".join(f"{status} x{count}" for status, count in zip(statuses, counts))
+            )
         t = self.timing
         lines.append(
             f"time: compile {t['compile_s']:.2f} s, Algorithm 1 {t['alg1_s']:.3f} s, "
