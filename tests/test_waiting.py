@@ -13,11 +13,23 @@ import jaxgrasp as jg
 SLOW = jg.ContactModel(3, mu=0.5, cone_edges=8)
 
 
-def test_progress_bar_counts_restarts_on_stderr(knight, capsys):
+def test_progress_bar_counts_restarts_on_stderr(knight, capsys, monkeypatch):
+    from jaxgrasp._src import progress
+
+    monkeypatch.setattr(progress, "DELAY_S", 0.0)  # a bar even if the run is quick
+    counted = []
+    update = progress.report
+
+    def spy(done):  # what the loops report, as the bar receives it
+        counted.append((progress._OPEN[-1].desc, done) if progress._OPEN else None)
+        update(done)
+
+    monkeypatch.setattr(progress, "report", spy)
     res = jg.synthesize(knight, SLOW, restarts=4, seed=0, progress=True)
-    err = capsys.readouterr().err
     assert res.fc.found.all()
-    assert "Algorithm 2" in err and "4/4" in err and "restart/s" in err
+    assert sorted(counted) == [("Algorithm 1", 1)] * 4 + [("Algorithm 2", 1)] * 4
+    err = capsys.readouterr().err
+    assert "Algorithm 1" in err and "/4 [" in err and "restart" in err
 
 
 def test_no_progress_bar_by_default(knight, capsys):
