@@ -21,7 +21,7 @@ from jaxgrasp._src.alg2 import OptResult, optimize
 from jaxgrasp._src.compilation import enable_persistent_cache
 from jaxgrasp._src.contact import ContactModel
 from jaxgrasp._src.errors import InputError
-from jaxgrasp._src.objects import CentreWarning, GraspObject, load_object
+from jaxgrasp._src.objects import CenterWarning, CentreWarning, GraspObject, load_object
 from jaxgrasp._src.plots import plot_results
 from jaxgrasp._src.quality import force_directions, grasp_wrenches, is_force_closure, quality
 from jaxgrasp._src.render import show_grasp
@@ -33,6 +33,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "SCHEMA",
+    "CenterWarning",
     "CentreWarning",
     "ContactModel",
     "FCResult",

@@ -88,7 +88,7 @@ def load(source, n_quick=None, quick=False):
     """A GraspObject; under --quick a seeded random subsample of n_quick of its points."""
     import jaxgrasp as jg
 
-    obj = jg.load_object(source)  # a CentreWarning, where it is due, goes to stderr
+    obj = jg.load_object(source)  # a CenterWarning, where it is due, goes to stderr
     label = short(obj.source)
     if quick and n_quick and n_quick < obj.n_points:
         idx = np.sort(np.random.default_rng(0).choice(obj.n_points, n_quick, replace=False))

@@ -32,5 +32,5 @@ def box():
 def banana():
     """A real YCB scan, 16384 triangles, watertight once its UV seams are merged."""
     with warnings.catch_warnings():
-        warnings.simplefilter("error", jg.CentreWarning)
+        warnings.simplefilter("error", jg.CenterWarning)
         return jg.load_object(YCB["011_banana"])

@@ -121,7 +121,7 @@ def test_too_few_points():
 
 def test_non_watertight_mesh_states_its_centre():
     path = YCB["025_mug"]
-    with pytest.warns(jg.CentreWarning, match="surface centroid"):
+    with pytest.warns(jg.CenterWarning, match="surface centroid"):
         obj = jg.load_object(path)
     assert obj.center_kind == "surface centroid"
     mesh = trimesh.load(path, force="mesh")

@@ -65,7 +65,7 @@ def _saved(folder, points, normals=None):
 
 def _load(path, **kwargs):
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", jg.CentreWarning)
+        warnings.simplefilter("ignore", jg.CenterWarning)
         return jg.load_object(path, **kwargs)
 
 
@@ -201,7 +201,7 @@ def test_formats_read_back(tmp_path, small_cloud, estimated, fmt):
     filename, write, has_normals = FORMATS[fmt]
     path = str(tmp_path / filename)
     write(path, points, outward)
-    with pytest.warns(jg.CentreWarning, match="centroid"):
+    with pytest.warns(jg.CenterWarning, match="centroid"):
         obj = jg.load_object(path)
     assert obj.source == path and obj.mesh is None and obj.center_kind == "point centroid"
     np.testing.assert_array_equal(obj.points, points)

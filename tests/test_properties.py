@@ -362,7 +362,7 @@ def check_mesh(mesh, center, model, seed, options):
     well-formed object on which synthesize keeps its contract."""
     finite = bool(np.all(np.isfinite(mesh.vertices)))
     with no_hang(), warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # non-watertight meshes warn (CentreWarning)
+        warnings.simplefilter("ignore")  # non-watertight meshes warn (CenterWarning)
         try:
             obj = jg.load_object(mesh, center=center)
         except jg.InputError as error:

@@ -174,11 +174,11 @@ def _setup(args, fingers):
     model = jg.ContactModel(fingers=fingers, mu=args.mu, cone_edges=args.cone_edges)
     # Warnings wait until the input is known to be good: bad input gets exactly one line.
     with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", jg.CentreWarning)
+        warnings.simplefilter("always", jg.CenterWarning)
         options = {} if args.normals_k is None else {"normals_k": args.normals_k}
         obj = jg.load_object(args.object, center=center, torque_scale=args.torque_scale, **options)
     for w in caught:
-        if issubclass(w.category, jg.CentreWarning):
+        if issubclass(w.category, jg.CenterWarning):
             print(f"jaxgrasp: warning: {w.message}", file=sys.stderr)
     return jg, obj, model
 

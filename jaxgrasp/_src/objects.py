@@ -31,9 +31,12 @@ _BOX_CELLS = (19, 13, 5)
 _BOX_CELL_SIZE = 10.0
 
 
-class CentreWarning(UserWarning):
+class CenterWarning(UserWarning):
     """The torque centre is not the centre of mass (the mesh is not watertight, or a point
     cloud's centroid is used)."""
+
+
+CentreWarning = CenterWarning  # its former name, kept so that code written for it still runs
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -141,7 +144,7 @@ def load_object(
       p farthest from the centroid c of the cloud has its inward normal n with n . (c - p) > 0.
       With fewer than normals_k + 1 points, k is the number of points less one.
     - A row equal to an earlier one (the point, and its normal when given) is dropped.
-    - The default centre is the centroid of the points, with a CentreWarning: a single-view
+    - The default centre is the centroid of the points, with a CenterWarning: a single-view
       scan's centroid is not the object's centre, so pass center=.
 
     Args:
@@ -149,8 +152,8 @@ def load_object(
         or a built-in name: "knight" (the 4750-triangle Staunton knight, mm) or "box" (1628
         triangles, mm).
       center: (3,) torque centre; default the centre of mass when the mesh is watertight,
-        otherwise the area-weighted surface centroid (with a CentreWarning); for a point cloud
-        the centroid of its points (with a CentreWarning).
+        otherwise the area-weighted surface centroid (with a CenterWarning); for a point cloud
+        the centroid of its points (with a CenterWarning).
       torque_scale: ρ; default max_i |p_i - c|.
       normals_k: neighbours per estimated normal (point clouds without normals only).
 
@@ -248,7 +251,7 @@ def _from_cloud(cloud, name, center, torque_scale):
             f"{name} is a point cloud: torques are taken about the centroid of its "
             f"points {np.round(c, 6).tolist()}, and a single-view scan's centroid is "
             f"not the object's centre; pass center= (the command's --center X,Y,Z)",
-            CentreWarning,
+            CenterWarning,
             stacklevel=3,
         )
     return GraspObject(
@@ -309,7 +312,7 @@ def _from_mesh(mesh, name, center, torque_scale):
             f"{name} is not watertight, so its centre of mass is undefined: torques are "
             f"taken about the area-weighted surface centroid {np.round(c, 6).tolist()}; "
             f"pass center= to choose another",
-            CentreWarning,
+            CenterWarning,
             stacklevel=3,
         )
     return GraspObject(
