@@ -396,14 +396,15 @@ def w3_cold(args):
     ]
 
 
-def w5(args):
+def frictional_first(name, source, n_quick, fingers, args):
+    """W5 and W6: "first" over --w5-restarts restarts, mu 0.5 and 8 cone edges."""
     import jaxgrasp as jg
 
-    obj = load("knight", 80, args.quick)
-    model = jg.ContactModel(3, mu=0.5, cone_edges=8)
+    obj = load(source, n_quick, args.quick)
+    model = jg.ContactModel(fingers, mu=0.5, cone_edges=8)
     restarts = 2 if args.quick else args.w5_restarts
     return synth_rows(
-        "W5",
+        name,
         obj,
         model,
         restarts,
@@ -411,27 +412,16 @@ def w5(args):
         args,
         args.ref_budget,
         repeats=args.w2_repeats,
-        label="W5 first",
+        label=f"{name} first",
     )
+
+
+def w5(args):
+    return frictional_first("W5", "knight", 80, 3, args)
 
 
 def w6(args):
-    import jaxgrasp as jg
-
-    obj = load(POWER_DRILL, 200, args.quick)
-    model = jg.ContactModel(4, mu=0.5, cone_edges=8)
-    restarts = 2 if args.quick else args.w5_restarts
-    return synth_rows(
-        "W6",
-        obj,
-        model,
-        restarts,
-        "first",
-        args,
-        args.ref_budget,
-        repeats=args.w2_repeats,
-        label="W6 first",
-    )
+    return frictional_first("W6", POWER_DRILL, 200, 4, args)
 
 
 def random_grasps(rng, n_points, count, fingers):
