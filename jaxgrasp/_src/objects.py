@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from jaxgrasp._src import pointcloud
-from jaxgrasp._src.errors import InputError
+from jaxgrasp._src.errors import InputError, one_line
 
 if typing.TYPE_CHECKING:  # imported where it is used: loading trimesh takes a while
     import trimesh
@@ -225,7 +225,7 @@ def _read_mesh(path):
         with np.errstate(invalid="ignore"):  # trimesh casts NaN texture coordinates
             mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as err:  # trimesh raises many types for unreadable files
-        raise InputError(f"cannot read {path} as a mesh: {_one_line(err)}") from None
+        raise InputError(f"cannot read {path} as a mesh: {one_line(err)}") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise InputError(f"{path} holds no triangles: it is not a surface mesh")
     return mesh, path
@@ -349,8 +349,3 @@ def _torque_scale(points, center, torque_scale):
     if not (np.isfinite(rho) and rho > 0):
         raise InputError(f"torque_scale must be a positive number, got {torque_scale!r}")
     return rho
-
-
-def _one_line(err):
-    text = " ".join(str(err).split()) or type(err).__name__
-    return text[:200]

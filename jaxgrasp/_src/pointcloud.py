@@ -18,7 +18,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 from scipy.spatial import cKDTree
 
-from jaxgrasp._src.errors import InputError
+from jaxgrasp._src.checks import check_count
+from jaxgrasp._src.errors import InputError, one_line
 
 # Neighbours per PCA normal: enough to average out scanner noise, few enough to keep an edge's
 # influence narrow.
@@ -202,10 +203,8 @@ def _inward_signs(points, normals, neighbours):
 
 
 def check_k(normals_k) -> int:
-    """normals_k as an int, or an InputError."""
-    if isinstance(normals_k, bool) or not isinstance(normals_k, (int, np.integer)) or normals_k < 2:
-        raise InputError(f"normals_k must be an integer >= 2, got {normals_k!r}")
-    return int(normals_k)
+    """normals_k as an int >= 2 (a plane needs three points), or an InputError."""
+    return check_count(normals_k, "normals_k", minimum=2)
 
 
 def _finite_rows(array, name, what):
@@ -254,7 +253,7 @@ def _read_ply(path):
         with open(path, "rb") as f:
             kwargs = load_ply(f)
     except Exception as err:  # trimesh raises many types for unreadable files
-        raise InputError(f"cannot read {path} as a point cloud: {_one_line(err)}") from None
+        raise InputError(f"cannot read {path} as a point cloud: {one_line(err)}") from None
     points = kwargs.get("vertices")
     if points is None:
         raise InputError(f"{path} holds no points")
@@ -285,7 +284,7 @@ def _read_text(path):
                 encoding="utf-8",
             )
     except (ValueError, UnicodeDecodeError) as err:
-        reason = _one_line(err).split("; use `usecols`")[0]  # numpy's advice is not the user's
+        reason = one_line(err).split("; use `usecols`")[0]  # numpy's advice is not the user's
         raise InputError(f"cannot read {path} as a point cloud: {reason}") from None
     if table.size == 0:
         raise InputError(f"{path} holds no points")
@@ -312,7 +311,7 @@ def _read_npz(path):
         with np.load(path, allow_pickle=False) as data:
             arrays = {key: data[key] for key in data.files}
     except Exception as err:  # zipfile, pickle and format errors
-        raise InputError(f"cannot read {path} as an .npz archive: {_one_line(err)}") from None
+        raise InputError(f"cannot read {path} as an .npz archive: {one_line(err)}") from None
     if "points" not in arrays:
         raise InputError(
             f"{path} has no 'points' array (it has: {', '.join(sorted(arrays)) or 'nothing'})"
@@ -334,10 +333,5 @@ def _read_pcd(path):
         normal_fields = ("normal_x", "normal_y", "normal_z")
         normals = cloud.numpy(normal_fields) if set(normal_fields) <= fields else None
     except Exception as err:  # pypcd4 raises many types for unreadable files
-        raise InputError(f"cannot read {path} as a .pcd file: {_one_line(err)}") from None
+        raise InputError(f"cannot read {path} as a .pcd file: {one_line(err)}") from None
     return points, normals
-
-
-def _one_line(err):
-    text = " ".join(str(err).split()) or type(err).__name__
-    return text[:200]
