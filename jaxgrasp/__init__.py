@@ -7,6 +7,7 @@ The whole public API::
     fc = find_fc_grasps(obj, model, restarts=64)  # Algorithm 1
     opt = optimize(obj, model, fc.grasps)         # Algorithm 2
     res = synthesize(obj, model, restarts=64)     # both: res.summary(), .statistics(), .save()
+    reg = contact_regions(obj, model, opt.grasps, ratio=0.5)  # where each finger may land
     quality(obj, model, grasps); is_force_closure(obj, model, grasps)
     force_directions(obj, model, contacts); grasp_wrenches(obj, model, grasp)
     sweep(sweep_grid(["knight"], ["7:0", "4:0.2:8"], ["best"], "0:4", 32), "sweep/")
@@ -24,6 +25,7 @@ from jaxgrasp._src.errors import InputError
 from jaxgrasp._src.objects import CenterWarning, CentreWarning, GraspObject, load_object
 from jaxgrasp._src.plots import plot_results
 from jaxgrasp._src.quality import force_directions, grasp_wrenches, is_force_closure, quality
+from jaxgrasp._src.regions import ContactRegions, contact_regions
 from jaxgrasp._src.render import show_grasp
 from jaxgrasp._src.results import SCHEMA, RunStatistics, SynthesisResult
 from jaxgrasp._src.sweep import read_sweep_config, sweep, sweep_grid
@@ -36,12 +38,14 @@ __all__ = [
     "CenterWarning",
     "CentreWarning",
     "ContactModel",
+    "ContactRegions",
     "FCResult",
     "GraspObject",
     "InputError",
     "OptResult",
     "RunStatistics",
     "SynthesisResult",
+    "contact_regions",
     "enable_persistent_cache",
     "find_fc_grasps",
     "force_directions",

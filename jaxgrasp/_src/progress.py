@@ -24,8 +24,8 @@ def report(done: int) -> None:
 
 
 @contextlib.contextmanager
-def bar(description: str, total: int, enabled: bool):
-    """A tqdm bar of `total` restarts on stderr while the block runs, when enabled."""
+def bar(description: str, total: int, enabled: bool, unit: str = "restart"):
+    """A tqdm bar of `total` restarts (or other units) on stderr while the block runs."""
     if not enabled or total == 0:
         yield
         return
@@ -34,7 +34,7 @@ def bar(description: str, total: int, enabled: bool):
     progress = tqdm(
         total=total,
         desc=description,
-        unit="restart",
+        unit=unit,
         delay=DELAY_S,
         dynamic_ncols=True,
         leave=False,

@@ -48,6 +48,15 @@ SIMPLEX_CALL = 1 << 13
 SEPARATION_CALL = 1 << 12
 
 
+# Contact regions: the nearest points of each contact found in one k-d tree query for its margin;
+# a region holding all of them is measured against every point.
+MARGIN_NEIGHBOURS = 64
+
+# Contact regions, host test of a zone's candidates: facets of each zone tried first (the most
+# spread out), before the survivors meet all of them.
+SPREAD_FACETS = 8
+
+
 def bucket(n: int) -> int:
     """The next power of two >= n: batches of similar size share one compiled kernel."""
     return 1 << max(0, int(np.ceil(np.log2(max(n, 1)))))

@@ -30,3 +30,8 @@ SCREEN_RTOL = 1e-8
 
 # Singular values below this (relative to the largest) mean a wrench set does not span R^6.
 RANK_RTOL = 1e-10
+
+# Contact regions: the kernel's necessary condition for a zone (the mean of its inequalities)
+# passes a point within this much, so that rounding never drops a point the exact host test
+# would keep. The exact test itself has no tolerance.
+ZONE_SCREEN_SLACK = 1e-9
