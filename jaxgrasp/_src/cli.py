@@ -1,6 +1,7 @@
 """The `jaxgrasp` command: a thin layer over the library.
 
   jaxgrasp synth FILE|NAME [--fingers 7 --mu 0 --cone-edges 8 --restarts 64 ...] --out result.json
+  jaxgrasp regions RESULT --ratio 0.5[,0.75,...] --out regions.json
   jaxgrasp quality FILE|NAME --contacts i1,i2,... [--fingers ... --mu ... --cone-edges ...]
   jaxgrasp sweep [CONFIG.toml] [--objects ... --model F:MU[:M] ... --seeds 0:4] --out DIR
   jaxgrasp plot DIR_OR_RESULT --out FIGDIR
@@ -34,6 +35,12 @@ def _ints(text, name):
         return [int(x) for x in text.split(",")]
     except ValueError:
         raise InputError(f"{name} must be comma-separated integers, got {text!r}") from None
+
+
+def _ratios(text, name):
+    from jaxgrasp._src.regions import check_ratio
+
+    return [check_ratio(x) for x in _floats(text, len(text.split(",")), name)]
 
 
 def _parser():
@@ -106,10 +113,43 @@ def _parser():
         help="write the jaxgrasp.result/1 JSON file here",
     )
     synth.add_argument(
+        "--regions",
+        default=None,
+        metavar="RATIO[,RATIO...]",
+        help="also the contact regions of each final grasp, at q_min = RATIO x Q (0 < RATIO < 1)",
+    )
+    synth.add_argument(
         "--quiet",
         action="store_true",
         help="no progress bar (none either when stderr is no terminal)",
     )
+
+    regions = sub.add_parser(
+        "regions",
+        help="independent contact regions of a result's grasps: any one point per region "
+        "keeps quality >= RATIO x Q",
+    )
+    regions.add_argument("result", metavar="RESULT", help="a jaxgrasp.result/1 JSON file")
+    regions.add_argument(
+        "--ratio", default="0.5", metavar="RATIO[,RATIO...]", help="q_min / Q (default 0.5)"
+    )
+    regions.add_argument("--which", choices=("final", "initial"), default="final")
+    regions.add_argument(
+        "--object",
+        default=None,
+        metavar="FILE",
+        help="the mesh the result came from, when its own path is gone (its triangles make the "
+        "neighbour graph)",
+    )
+    regions.add_argument(
+        "--all-qualifying",
+        action="store_true",
+        help="every qualifying point, not just the connected region around each contact",
+    )
+    regions.add_argument(
+        "--out", required=True, metavar="regions.json", help="the result file with its regions"
+    )
+    regions.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sweep = sub.add_parser(
         "sweep",
@@ -133,6 +173,12 @@ def _parser():
     sweep.add_argument("--strategy", default="best", help="comma-separated: best,first")
     sweep.add_argument("--seeds", default="0:1", help="START:STOP or a comma-separated list")
     sweep.add_argument("--restarts", type=int, default=32, help="restarts per cell")
+    sweep.add_argument(
+        "--regions",
+        default=None,
+        metavar="RATIO[,RATIO...]",
+        help="also contact regions of each final grasp at these ratios q_min / Q",
+    )
     sweep.add_argument("--executor", choices=("local", "dask"), default="local")
     sweep.add_argument(
         "--scheduler",
@@ -185,6 +231,7 @@ def _setup(args, fingers):
 
 def _synth(args):
     fingers = args.fingers if args.fingers is not None else (4 if args.mu > 0 else 7)
+    ratios = _ratios(args.regions, "--regions") if args.regions else []
     jg, obj, model = _setup(args, fingers)
     result = jg.synthesize(
         obj,
@@ -194,12 +241,50 @@ def _synth(args):
         initial=args.initial,
         strategy=args.strategy,
         mode=args.mode,
+        regions=ratios,
         progress=not args.quiet and sys.stderr.isatty(),
     )
     print(result.summary())
     if args.out:
         result.save(args.out)
         print(f"wrote {args.out}")
+
+
+def _regions(args):
+    import numpy as np
+
+    import jaxgrasp as jg
+    from jaxgrasp._src.results import read_result, result_model, result_object, write_json
+
+    ratios = _ratios(args.ratio, "--ratio")
+    doc = read_result(args.result)
+    runs = [r for r in doc["runs"] if r.get("found")]
+    if not runs:
+        raise InputError(f"{args.result} has no run with an FC grasp: there are no regions")
+    obj, note = result_object(doc, args.object)
+    if note:
+        print(f"jaxgrasp: warning: {note}", file=sys.stderr)
+    model = result_model(doc)
+    grasps = np.array([r[args.which]["contacts"] for r in runs])
+    found = [
+        jg.contact_regions(
+            obj,
+            model,
+            grasps,
+            ratio=ratio,
+            connected=not args.all_qualifying,
+            progress_bar=not args.quiet and sys.stderr.isatty(),
+        )
+        for ratio in ratios
+    ]
+    for k, run in enumerate(runs):
+        blocks = [reg.block(k) for reg in found]
+        run["regions"] = [dict(b, grasp=args.which) for b in blocks if b is not None]
+    doc.setdefault("settings", {})["regions"] = ratios
+    for reg in found:
+        print(reg.summary())
+    write_json(args.out, doc)
+    print(f"wrote {args.out}")
 
 
 def _quality(args):
@@ -217,11 +302,18 @@ def _sweep(args):
         if args.objects or args.model:
             raise InputError("give either CONFIG.toml or --objects/--model, not both")
         cells = sw.read_sweep_config(args.config)
+        if args.regions:
+            raise InputError("with CONFIG.toml, give the regions there (regions = [0.5])")
     else:
         if not args.objects:
             raise InputError("give CONFIG.toml or --objects (e.g. --objects knight,box)")
         cells = sw.sweep_grid(
-            args.objects.split(","), args.model, args.strategy.split(","), args.seeds, args.restarts
+            args.objects.split(","),
+            args.model,
+            args.strategy.split(","),
+            args.seeds,
+            args.restarts,
+            regions=_ratios(args.regions, "--regions") if args.regions else (),
         )
     table = sw.sweep(
         cells,
@@ -283,9 +375,15 @@ def main(argv=None):
 
     enable_persistent_cache()
     try:
-        {"synth": _synth, "quality": _quality, "sweep": _sweep, "plot": _plot, "show": _show}[
-            args.command
-        ](args)
+        commands = {
+            "synth": _synth,
+            "regions": _regions,
+            "quality": _quality,
+            "sweep": _sweep,
+            "plot": _plot,
+            "show": _show,
+        }
+        commands[args.command](args)
     except InputError as err:
         print(f"jaxgrasp: error: {err}", file=sys.stderr)
         return 2

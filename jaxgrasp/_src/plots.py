@@ -39,14 +39,15 @@ _GENERIC_NAMES = {
 
 
 def plot_results(source: str | os.PathLike, out_dir: str | os.PathLike) -> list[str]:
-    """Writes initial_vs_final, quality_vs_iteration and improvement_factor (PNG and SVG).
+    """Writes initial_vs_final, quality_vs_iteration and improvement_factor (PNG and SVG), and
+    regions when the restarts have contact regions (region size and margin against q_min / Q).
 
     Args:
       source: a `jaxgrasp.result/1` file, or a sweep folder holding `restarts.parquet` (one row
         per restart) and `cells/*.json` (one result file per cell).
       out_dir: the folder to write into (created if missing).
     Returns:
-      The six paths written.
+      The paths written.
     """
     figure = matplotlib_figure()
     table, histories = _load_source(os.fspath(source))
@@ -67,6 +68,7 @@ def plot_results(source: str | os.PathLike, out_dir: str | os.PathLike) -> list[
             "q0": np.array([table["q_initial"][i] for i in rows[g]]),
             "q1": np.array([table["q_final"][i] for i in rows[g]]),
             "history": histories.get(g, []),
+            "regions": _region_data(table, rows[g]),
             "label": _label(g, varying),
             "short": _label(g, [c for c in varying if c != "object" or not split]),
             "panel": g[0] if split else "",
@@ -84,11 +86,14 @@ def plot_results(source: str | os.PathLike, out_dir: str | os.PathLike) -> list[
     title += f"{' · ' if title else ''}{int(ok.sum())} of {len(keys)} restarts with an FC grasp"
     os.makedirs(out_dir, exist_ok=True)
     paths = []
-    for name, draw in (
+    figures = [
         ("initial_vs_final", _initial_vs_final),
         ("quality_vs_iteration", _quality_vs_iteration),
         ("improvement_factor", _improvement_factor),
-    ):
+    ]
+    if any(d["regions"] for d in data.values()):
+        figures.append(("regions", _regions))
+    for name, draw in figures:
         fig = draw(figure, data, title)
         for ext in ("png", "svg"):
             paths.append(os.path.join(out_dir, f"{name}.{ext}"))
@@ -249,6 +254,67 @@ def _improvement_factor(figure, data, title):
         alignment="left",
     )
     ax.set_title(f"Improvement factor\n{title}", fontsize=11)
+    return fig
+
+
+def _region_data(table, rows):
+    """{ratio: (mean points per region (K,), median finger margin (K,))} over the rows'
+    restarts."""
+    out = {}
+    for i in rows:
+        ratios = (table.get("region_ratios") or [[]] * (i + 1))[i] or []
+        for k, ratio in enumerate(ratios):
+            sizes, margins = out.setdefault(float(ratio), ([], []))
+            sizes.append(table["region_size_mean"][i][k])
+            margins.append(table["region_margin_median"][i][k])
+    return {r: (np.array(a, float), np.array(b, float)) for r, (a, b) in sorted(out.items())}
+
+
+def _regions(figure, data, title):
+    """Region size and margin against q_min / Q: what a finger may miss, for what it keeps."""
+    from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
+
+    fig = figure((11.5, 4.6))
+    size_ax, margin_ax = fig.subplots(1, 2)
+    for d in data.values():
+        if not d["regions"]:
+            continue
+        ratios = np.array(list(d["regions"]))
+        for ax, k in ((size_ax, 0), (margin_ax, 1)):
+            values = [v[k][np.isfinite(v[k])] for v in d["regions"].values()]
+            keep = np.array([len(v) > 0 for v in values])
+            if not keep.any():
+                continue
+            q = np.array([np.percentile(v, (25, 50, 75)) for v in values if len(v)])
+            x = ratios[keep]
+            ax.fill_between(x, q[:, 0], q[:, 2], color=d["style"]["color"], alpha=0.15, lw=0)
+            ax.plot(
+                x,
+                q[:, 1],
+                lw=2,
+                color=d["style"]["color"],
+                marker=d["style"]["marker"],
+                label=f"{_prefix(d['label'])}{len(values[0])} grasps",
+            )
+    size_ax.set(
+        yscale="log",
+        xlabel="q_min / Q (the quality every pick keeps, relative to the grasp's)",
+        ylabel="points per region (mean over the fingers)",
+        title="Region size",
+    )
+    margin_ax.set(
+        yscale="log",
+        xlabel="q_min / Q",
+        ylabel="finger margin, median over the fingers (object units)",
+        title="Positioning error a finger tolerates",
+    )
+    for ax in (size_ax, margin_ax):
+        ax.yaxis.set_major_locator(LogLocator(subs=(1, 2, 5)))
+        ax.yaxis.set_major_formatter(ScalarFormatter())
+        ax.yaxis.set_minor_formatter(NullFormatter())
+        ax.grid(True, which="major", color="0.92", lw=0.6)
+        ax.legend(fontsize=8, framealpha=0.9, title="median, band: quartiles", title_fontsize=8)
+    fig.suptitle(f"Independent contact regions\n{title}", fontsize=11)
     return fig
 
 

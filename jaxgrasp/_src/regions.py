@@ -236,10 +236,7 @@ def _target(ratio, q_min, task):
     if not given:
         return "ratio", DEFAULT_RATIO
     if ratio is not None:
-        r = _number(ratio, "ratio")
-        if not 0 < r < 1:
-            raise InputError(f"ratio must be between 0 and 1 (q_min = ratio * Q), got {ratio!r}")
-        return "ratio", r
+        return "ratio", check_ratio(ratio)
     if q_min is not None:
         q = _number(q_min, "q_min")
         if not q > 0:
@@ -257,6 +254,14 @@ def _target(ratio, q_min, task):
             "to push; include the zero wrench"
         )
     return "task", t
+
+
+def check_ratio(ratio) -> float:
+    """A ratio q_min / Q in (0, 1), or an InputError."""
+    r = _number(ratio, "ratio")
+    if not 0 < r < 1:
+        raise InputError(f"ratio must be between 0 and 1 (q_min = ratio * Q), got {ratio!r}")
+    return r
 
 
 def _number(value, name):

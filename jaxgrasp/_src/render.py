@@ -76,6 +76,7 @@ def show_grasp(
         }
         for g in grasps
     ]
+    regions = (run.get("regions") or [None])[0]  # the first ratio's, when there are any
     elev, azim = _best_view(-np.concatenate([c["normals"] for c in contacts]), points)
     eye, right, up = _camera(elev, azim)
     if object_mesh is not None:
@@ -111,7 +112,9 @@ def show_grasp(
                 depthshade=False,
                 zorder=1,
             )
-        _draw_contacts(ax, c, eye, length)
+        if regions is not None and regions.get("grasp", "final") == name:
+            _draw_regions(ax, regions, points, object_mesh, perm, eye)
+        _draw_contacts(ax, c, eye, length, size=30 if regions is not None else 70)
         ax.set(xlim=(low[0], high[0]), ylim=(low[1], high[1]), zlim=(low[2], high[2]))
         ax.set_box_aspect(high - low + 1e-9 * length)
         ax.set_proj_type("ortho")
@@ -127,8 +130,11 @@ def show_grasp(
         f"{label_part('mu', model['mu'], model)}: restart {restart}",
         fontsize=14,
     )
+    handles = _grasp_legend("edges" in contacts[0])
+    if regions is not None:
+        handles += _regions_legend(regions, model["fingers"])
     fig.legend(
-        handles=_grasp_legend("edges" in contacts[0]),
+        handles=handles,
         loc="lower center",
         ncol=4 if size[0] > 9 else 2,
         frameon=False,
@@ -138,8 +144,9 @@ def show_grasp(
     return out_path
 
 
-def _draw_contacts(ax, contacts, eye, length):
-    """Contact markers, inward-normal arrows of `length` ending at each contact, cone edges."""
+def _draw_contacts(ax, contacts, eye, length, size=70):
+    """Contact markers (`size` points²), inward-normal arrows of `length` ending at each
+    contact, cone edges."""
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     facing = -contacts["normals"] @ eye > 0
@@ -184,7 +191,7 @@ def _draw_contacts(ax, contacts, eye, length):
         )
         ax.scatter(
             *p.T,
-            s=70,
+            s=size,
             marker="o",
             depthshade=False,
             zorder=5,
@@ -193,6 +200,77 @@ def _draw_contacts(ax, contacts, eye, length):
             edgecolors="#d62728",
             alpha=alpha,
         )
+
+
+REGION_COLOURS = (
+    "#1f77b4",
+    "#2ca02c",
+    "#9467bd",
+    "#ff7f0e",
+    "#17becf",
+    "#e377c2",
+    "#8c564b",
+    "#bcbd22",
+    "#7f7f7f",
+)
+
+
+def _draw_regions(ax, regions, points, object_mesh, perm, eye):
+    """Each finger's contact region in its own colour: its triangles when the mesh's faces are
+    the result's points, else its points. A contact without a hull vertex (its region is the
+    whole surface) is not tinted: the legend says so."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    triangles, orientation = _point_triangles(object_mesh, perm, len(points))
+    for i, (region, free) in enumerate(zip(regions["contacts"], regions["unconstrained"])):
+        if free:
+            continue
+        colour = REGION_COLOURS[i % len(REGION_COLOURS)]
+        idx = np.asarray(region, dtype=np.int64)
+        if triangles is not None:
+            tri = triangles[idx]
+            normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            facing = tri[(normal @ eye) * orientation > 0]
+            ax.add_collection3d(
+                Poly3DCollection(
+                    facing, facecolors=colour, edgecolors=colour, linewidths=0.4, zorder=2
+                )
+            )
+        else:
+            ax.scatter(
+                *points[idx].T, s=14, c=colour, edgecolors="none", depthshade=False, zorder=2
+            )
+
+
+def _point_triangles(mesh, perm, n_points):
+    """(N, 3, 3) triangles of a mesh whose faces are the result's N points, and the sign that
+    makes their right-hand normals point outward; (None, 0) for another mesh or none."""
+    if mesh is None:
+        return None, 0.0
+    import trimesh
+
+    if not isinstance(mesh, trimesh.Trimesh):
+        try:
+            mesh = trimesh.load(os.fspath(mesh), force="mesh")
+        except Exception:  # _mesh_triangles has reported a bad file already
+            return None, 0.0
+    if len(mesh.faces) != n_points:
+        return None, 0.0
+    tri = np.asarray(mesh.vertices, float)[:, perm][np.asarray(mesh.faces)]
+    area = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    volume = np.sum(area * (tri.mean(1) - tri.mean((0, 1))))
+    return tri, float(np.sign(volume or 1.0))
+
+
+def _regions_legend(regions, fingers):
+    from matplotlib.patches import Patch
+
+    target = f"q ≥ {regions['ratio']:g} Q" if regions.get("ratio") is not None else "the target"
+    free = sum(regions["unconstrained"])
+    label = f"finger regions: any one point each keeps {target}"
+    if free:
+        label += f" ({free} untinted: the whole surface)"
+    return [Patch(facecolor=REGION_COLOURS[0], edgecolor="none", label=label)]
 
 
 def _layout(extent, elev, azim):

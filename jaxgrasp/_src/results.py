@@ -44,6 +44,13 @@ TABLE_COLUMNS = (
     ("seconds", "float64"),
     ("contacts_initial", "list<int64>"),
     ("contacts_final", "list<int64>"),
+    # Contact regions of the final grasp, one entry per ratio q_min / Q asked for (else empty):
+    # the mean points per region over the fingers, the median margin over the fingers, and the
+    # smallest (the grasp's tolerance). A margin is inf where a region is the whole surface.
+    ("region_ratios", "list<float64>"),
+    ("region_size_mean", "list<float64>"),
+    ("region_margin_median", "list<float64>"),
+    ("region_margin_min", "list<float64>"),
 )
 COLUMNS = tuple(name for name, _ in TABLE_COLUMNS)
 
@@ -94,6 +101,8 @@ class SynthesisResult:
       timing: compile_s, alg1_s, alg2_s (wall time after compilation), total_s.
       first_restart: index of the first restart (chunks of a larger run).
       settings: the arguments that made it (seed, strategy, mode, initial, iteration limits).
+      regions: ContactRegions of the final grasps, one per ratio asked for (synthesize's
+        regions=), written to each run as "regions".
     """
 
     object: object
@@ -104,6 +113,7 @@ class SynthesisResult:
     timing: dict
     first_restart: int = 0
     settings: dict = dataclasses.field(default_factory=dict)
+    regions: tuple = ()
 
     def to_dict(self) -> dict:
         """The `jaxgrasp.result/1` document (plain JSON types)."""
@@ -145,6 +155,9 @@ class SynthesisResult:
                 "iterations": int(self.opt.iterations[r]),
                 "history": history[~np.isnan(history)].tolist(),
             }
+            blocks = [reg.block(r) for reg in self.regions]
+            if blocks:
+                run["regions"] = [dict(b, grasp="final") for b in blocks if b is not None]
         return run
 
     def _grasp(self, contacts, quality):
@@ -223,10 +236,12 @@ class SynthesisResult:
                 "no FC grasp: "
                 + ", ".join(f"{status} x{count}" for status, count in zip(statuses, counts))
             )
+        lines += [reg.summary() for reg in self.regions]
         t = self.timing
+        regions = f", regions {t['regions_s']:.3f} s" if "regions_s" in t else ""
         lines.append(
             f"time: compile {t['compile_s']:.2f} s, Algorithm 1 {t['alg1_s']:.3f} s, "
-            f"Algorithm 2 {t['alg2_s']:.3f} s, {1e3 * s.seconds_per_restart:.2f} ms "
+            f"Algorithm 2 {t['alg2_s']:.3f} s{regions}, {1e3 * s.seconds_per_restart:.2f} ms "
             f"per restart after compilation"
         )
         return "\n".join(lines)
@@ -314,9 +329,20 @@ def table_rows(doc: dict, **fixed) -> dict:
                 "alg1_completions": run["alg1"]["fc_grasps"],
                 "contacts_initial": run["initial"]["contacts"] if found else [],
                 "contacts_final": run["final"]["contacts"] if found else [],
+                **_region_columns(run.get("regions", []) if found else []),
             }
         )
     return {c: [row[c] for row in rows] for c in COLUMNS}
+
+
+def _region_columns(blocks):
+    margins = [[np.inf if x is None else x for x in b["margin"]] for b in blocks]
+    return {
+        "region_ratios": [b["ratio"] for b in blocks],
+        "region_size_mean": [float(np.mean(b["sizes"])) for b in blocks],
+        "region_margin_median": [float(np.median(m)) for m in margins],
+        "region_margin_min": [float(np.min(m)) for m in margins],
+    }
 
 
 def arrow_table(rows: dict):
@@ -329,9 +355,65 @@ def arrow_table(rows: dict):
         "float64": pa.float64(),
         "bool": pa.bool_(),
         "list<int64>": pa.list_(pa.int64()),
+        "list<float64>": pa.list_(pa.float64()),
     }
     schema = pa.schema([(name, types[kind]) for name, kind in TABLE_COLUMNS])
     return pa.Table.from_pydict({c: rows[c] for c in COLUMNS}, schema=schema)
+
+
+def result_model(doc: dict) -> ContactModel:
+    """The ContactModel of a result document."""
+    m = doc["model"]
+    return ContactModel(int(m["fingers"]), float(m["mu"]), int(m["cone_edges"]))
+
+
+def result_object(doc: dict, source: str | None = None):
+    """The GraspObject a result document was computed on, and a warning line (or None).
+
+    A mesh is loaded again from `source` (default the document's own) with the document's
+    centre and torque scale, for its triangles: contact regions grow over them. When it cannot
+    be loaded, or is a point cloud, the object is the document's own points and normals, whose
+    neighbour graph is the k-nearest-neighbour one. A `source` given that is not the object of
+    the document (another number of points, or other points) is an InputError.
+    """
+    import warnings
+
+    from jaxgrasp._src.objects import GraspObject, load_object
+
+    o = doc["object"]
+    points = np.asarray(o["points"], dtype=np.float64)
+    note = None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            obj = load_object(
+                source or o["source"], center=o["center"], torque_scale=o["torque_scale"]
+            )
+    except InputError as err:
+        if source is not None:
+            raise
+        obj, note = None, f"cannot load {o['source']} ({err})"
+    if obj is not None and obj.mesh is not None:
+        same = obj.n_points == len(points) and np.allclose(
+            obj.points, points, rtol=0, atol=1e-9 * float(np.ptp(points))
+        )
+        if same:
+            return obj, None
+        if source is not None:
+            raise InputError(
+                f"{source} is not the object of this result: {obj.n_points} points, the "
+                f"result has {len(points)} (or the points differ)"
+            )
+        note = f"{o['source']} has changed since the result was made"
+    if note is not None:
+        note += (
+            ": regions grow over the k-nearest-neighbour graph of the result's points; "
+            "pass --object MESH for the mesh's triangles"
+        )
+    cloud = GraspObject.from_points(
+        points, o["normals"], o["center"], torque_scale=o["torque_scale"], source=o["source"]
+    )
+    return cloud, note
 
 
 def quality_histories(doc: dict) -> list:

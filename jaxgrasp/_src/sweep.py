@@ -23,6 +23,7 @@ import typing
 from jaxgrasp._src.checks import check_count
 from jaxgrasp._src.contact import ContactModel
 from jaxgrasp._src.errors import InputError
+from jaxgrasp._src.regions import check_ratio
 from jaxgrasp._src.results import COLUMNS, arrow_table, table_rows, write_atomic, write_json
 
 if typing.TYPE_CHECKING:  # pyarrow is imported where it is used
@@ -42,15 +43,17 @@ class Cell:
     strategy: str
     seed: int
     restarts: int
+    regions: tuple = ()  # ratios q_min / Q of the contact regions asked for
 
     @property
     def name(self) -> str:
         """A file name that identifies the cell (the object path is hashed, not spelled out)."""
         stem = re.sub(r"[^A-Za-z0-9]+", "-", os.path.splitext(os.path.basename(self.object))[0])
         tag = hashlib.sha1(self.object.encode()).hexdigest()[:6]
+        regions = "_reg" + "-".join(f"{r:g}" for r in self.regions) if self.regions else ""
         return (
             f"{stem}-{tag}_f{self.fingers}_mu{self.mu:g}_m{self.cone_edges}_"
-            f"{self.strategy}_s{self.seed}_r{self.restarts}"
+            f"{self.strategy}_s{self.seed}_r{self.restarts}{regions}"
         )
 
 
@@ -98,6 +101,7 @@ def sweep_grid(
     strategies: list[str] | None = None,
     seeds: str | int | list[int] = "0:1",
     restarts: int = 32,
+    regions: tuple[float, ...] = (),
 ) -> list[Cell]:
     """The cells of a sweep, in grid order (objects, then models, strategies, seeds).
 
@@ -107,6 +111,8 @@ def sweep_grid(
       strategies: "best" and/or "first"; default ["best"].
       seeds: "START:STOP", "1,5,9", an int or a list of ints.
       restarts: restarts per cell.
+      regions: ratios q_min / Q: contact regions of every final grasp at each (table columns
+        region_ratios, region_size_mean, region_margin_min).
 
     Examples:
       >>> import jaxgrasp as jg
@@ -121,15 +127,17 @@ def sweep_grid(
         if s not in ("best", "first"):
             raise InputError(f"strategy must be best or first, got {s!r}")
     restarts = check_count(restarts, "restarts")
+    ratios = tuple(check_ratio(r) for r in regions)
     grid = itertools.product(objects, models, strategies, parse_seeds(seeds))
     return [
-        Cell(str(o), model.fingers, model.mu, model.cone_edges, s, seed, restarts)
+        Cell(str(o), model.fingers, model.mu, model.cone_edges, s, seed, restarts, ratios)
         for o, model, s, seed in grid
     ]
 
 
 def read_sweep_config(path: str | os.PathLike) -> list[Cell]:
-    """The cells of a TOML sweep file: keys objects, model (a list), strategy, seeds, restarts."""
+    """The cells of a TOML sweep file: keys objects, model (a list), strategy, seeds, restarts
+    and regions (a list of ratios)."""
     import tomllib
 
     try:
@@ -139,7 +147,7 @@ def read_sweep_config(path: str | os.PathLike) -> list[Cell]:
         raise InputError(f"no such sweep file: {path}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise InputError(f"{path} is not valid TOML: {err}") from None
-    known = {"objects", "model", "models", "strategy", "strategies", "seeds", "restarts"}
+    known = {"objects", "model", "models", "strategy", "strategies", "seeds", "restarts", "regions"}
     unknown = set(conf) - known
     if unknown:
         raise InputError(
@@ -153,6 +161,7 @@ def read_sweep_config(path: str | os.PathLike) -> list[Cell]:
         listify(conf.get("strategies", conf.get("strategy", ["best"]))),
         conf.get("seeds", "0:1"),
         conf.get("restarts", 32),
+        listify(conf.get("regions", [])) if "regions" in conf else (),
     )
 
 
@@ -170,7 +179,14 @@ def run_cell(cell: Cell) -> tuple[dict, dict]:
     obj = _load(cell.object)
     model = ContactModel(cell.fingers, cell.mu, cell.cone_edges)
     start = time.perf_counter()
-    res = jg.synthesize(obj, model, restarts=cell.restarts, seed=cell.seed, strategy=cell.strategy)
+    res = jg.synthesize(
+        obj,
+        model,
+        restarts=cell.restarts,
+        seed=cell.seed,
+        strategy=cell.strategy,
+        regions=cell.regions,
+    )
     seconds = (time.perf_counter() - start) / cell.restarts
     doc = res.to_dict()
     rows = table_rows(

@@ -14,6 +14,7 @@ from jaxgrasp._src.contact import ContactModel
 from jaxgrasp._src.objects import GraspObject
 from jaxgrasp._src.progress import bar
 from jaxgrasp._src.quality import grasp_qualities
+from jaxgrasp._src.regions import check_ratio, contact_regions
 from jaxgrasp._src.results import SynthesisResult, completion_grasps
 
 INITIAL_CHOICES = ("random", "best")
@@ -32,6 +33,7 @@ def synthesize(
     max_iter_fc: int = 1000,
     max_iter_opt: int = 200,
     first_restart: int = 0,
+    regions: tuple[float, ...] = (),
     progress: bool = False,
 ) -> SynthesisResult:
     """Algorithm 1, then Algorithm 2 from one of each restart's FC grasps.
@@ -43,6 +45,8 @@ def synthesize(
       initial: the completion Algorithm 2 starts from: "random" (a seeded choice, that of
         find_fc_grasps) or "best" (the highest quality).
       strategy: as optimize; max_iter_opt: its max_iter.
+      regions: ratios q_min / Q: the contact regions of every final grasp at each
+        (contact_regions), in result.regions and in each run of the result file.
       progress: show a bar of restarts done on stderr (each algorithm in turn) while it runs.
     Returns:
       SynthesisResult.
@@ -54,6 +58,9 @@ def synthesize(
       True
     """
     check_choice(initial, "initial", INITIAL_CHOICES)
+    ratios = tuple(regions)
+    for ratio in ratios:  # bad input fails before the work, not after it
+        check_ratio(ratio)
     restarts = check_count(restarts, "restarts")
     start = time.perf_counter()
     compiled_before = compilation.compile_seconds()
@@ -73,13 +80,22 @@ def synthesize(
     with bar("Algorithm 2", int(fc.found.sum()), progress):
         opt = optimize(obj, model, grasps, strategy=strategy, max_iter=max_iter_opt)
     end = time.perf_counter()
+    compile_2 = compilation.compile_seconds() - compiled_before
+    found_grasps = np.where(fc.found[:, None], opt.grasps, -1)
+    found_regions = tuple(
+        contact_regions(obj, model, found_grasps, ratio=ratio, progress_bar=progress)
+        for ratio in ratios
+    )
+    after = time.perf_counter()
     compile_s = compilation.compile_seconds() - compiled_before
     timing = {
         "compile_s": compile_s,
         "alg1_s": middle - start - compile_1,
-        "alg2_s": end - middle - (compile_s - compile_1),
-        "total_s": end - start,
+        "alg2_s": end - middle - (compile_2 - compile_1),
+        "total_s": after - start,
     }
+    if ratios:
+        timing["regions_s"] = after - end - (compile_s - compile_2)
     settings = {
         "seed": int(seed),
         "strategy": strategy,
@@ -88,8 +104,11 @@ def synthesize(
         "max_iter_fc": int(max_iter_fc),
         "max_iter_opt": int(max_iter_opt),
         "first_restart": int(first_restart),
+        "regions": list(ratios),
     }
-    return SynthesisResult(obj, model, fc, opt, grasps, timing, int(first_restart), settings)
+    return SynthesisResult(
+        obj, model, fc, opt, grasps, timing, int(first_restart), settings, found_regions
+    )
 
 
 def _best_completions(obj, model, fc):
