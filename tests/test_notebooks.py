@@ -9,7 +9,11 @@ nbformat = pytest.importorskip("nbformat")
 NOTEBOOKS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "notebooks")
 CELL_TIMEOUT_S = 600
 # Notebook -> modules it needs beyond the package and the test extras.
-NEEDS = {"01_paper_examples.ipynb": ("matplotlib",), "02_explore.ipynb": ("matplotlib", "plotly")}
+NEEDS = {
+    "01_paper_examples.ipynb": ("matplotlib",),
+    "02_explore.ipynb": ("matplotlib", "plotly"),
+    "03_regions.ipynb": ("matplotlib",),
+}
 
 
 def _read(name):

@@ -337,3 +337,127 @@ def test_cli_bad_ratio_is_one_line_and_status_2(tmp_path):
     )
     assert done.returncode == 2, done.stderr
     assert done.stderr.strip().count("\n") == 0 and "between 0 and 1" in done.stderr
+
+
+# ---------------------------------------------------------------- result file, command, figures
+
+
+def run_cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "jaxgrasp", *map(str, args)], capture_output=True, text=True
+    )
+
+
+@pytest.fixture(scope="module")
+def with_regions(knight, tmp_path_factory):
+    """A result file whose runs carry regions at two ratios, made by the library."""
+    path = tmp_path_factory.mktemp("regions") / "knight.json"
+    model = FRICTIONAL[3]
+    res = jg.synthesize(knight, model, restarts=3, seed=0, strategy="first", regions=(0.25, 0.5))
+    res.save(path)
+    return path, res
+
+
+def test_result_file_holds_the_regions(with_regions, knight):
+    path, res = with_regions
+    doc = jg._src.results.read_result(path)
+    assert doc["settings"]["regions"] == [0.25, 0.5]
+    for r, run in enumerate(doc["runs"]):
+        blocks = run["regions"]
+        assert [b["ratio"] for b in blocks] == [0.25, 0.5]
+        for b, reg in zip(blocks, res.regions):
+            assert b["grasp"] == "final" and b["contacts"][0][0] == run["final"]["contacts"][0]
+            assert b["q_min"] == pytest.approx(b["ratio"] * run["final"]["quality"], rel=1e-9)
+            assert [len(c) for c in b["contacts"]] == b["sizes"] == reg.sizes[r].tolist()
+    rows = jg._src.results.table_rows(
+        doc, cell="c", object="knight", strategy="first", seed=0, seconds=0.0
+    )
+    assert rows["region_ratios"][0] == [0.25, 0.5]
+    assert rows["region_size_mean"][0][1] == pytest.approx(np.mean(res.regions[1].sizes[0]))
+    assert "contact regions (quality >= 0.25 x Q" in res.summary()
+
+
+def test_regions_command_matches_the_library(with_regions, tmp_path):
+    path, res = with_regions
+    out = tmp_path / "again.json"
+    done = run_cli("regions", path, "--ratio", "0.5", "--out", out)
+    assert done.returncode == 0, done.stderr
+    assert "contact regions" in done.stdout and done.stderr == ""
+    again = jg._src.results.read_result(out)
+    for r, run in enumerate(again["runs"]):
+        (block,) = run["regions"]
+        assert block["contacts"] == [list(map(int, c)) for c in res.regions[1].regions[r]]
+        assert block["graph"].startswith("mesh")
+
+
+def test_regions_command_on_a_moved_mesh_falls_back_to_the_points(tmp_path, knight):
+    res = jg.synthesize(knight, FRICTIONLESS, restarts=2, seed=0)
+    doc = res.to_dict()
+    doc["object"]["source"] = str(tmp_path / "gone.stl")
+    path = tmp_path / "moved.json"
+    jg._src.results.write_json(path, doc)
+    done = run_cli("regions", path, "--out", tmp_path / "out.json")
+    assert done.returncode == 0, done.stderr
+    assert "warning" in done.stderr and "--object" in done.stderr
+    block = jg._src.results.read_result(tmp_path / "out.json")["runs"][0]["regions"][0]
+    assert "nearest-neighbour" in block["graph"]
+    # Given the mesh again, the regions are the library's.
+    done = run_cli("regions", path, "--object", "knight", "--out", tmp_path / "mesh.json")
+    assert done.returncode == 0, done.stderr
+    block = jg._src.results.read_result(tmp_path / "mesh.json")["runs"][0]["regions"][0]
+    reg = jg.contact_regions(knight, FRICTIONLESS, res.opt.grasps)
+    assert block["contacts"] == [list(map(int, c)) for c in reg.regions[0]]
+
+
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("no_fc", "no run with an FC grasp"),
+        ("not_json", "not a JSON file"),
+        ("ratio", "between 0 and 1"),
+        ("other_object", "is not the object of this result"),
+        ("which", "invalid choice"),
+    ],
+)
+def test_regions_command_bad_input(with_regions, tmp_path, case, message):
+    path, _ = with_regions
+    args = [path, "--out", tmp_path / "out.json"]
+    if case == "no_fc":
+        doc = jg._src.results.read_result(path)
+        for run in doc["runs"]:
+            run["found"] = False
+        path = tmp_path / "none.json"
+        jg._src.results.write_json(path, doc)
+        args[0] = path
+    elif case == "not_json":
+        (tmp_path / "bad.json").write_text("{")
+        args[0] = tmp_path / "bad.json"
+    elif case == "ratio":
+        args += ["--ratio", "0.5,1"]
+    elif case == "other_object":
+        args += ["--object", "box"]
+    else:
+        args += ["--which", "middle"]
+    done = run_cli("regions", *args)
+    assert done.returncode == 2
+    assert message in done.stderr and done.stderr.strip().count("\n") == 0, done.stderr
+    assert not (tmp_path / "out.json").exists()
+
+
+def test_show_and_plot_draw_the_regions(with_regions, tmp_path):
+    pytest.importorskip("matplotlib")
+    path, _ = with_regions
+    done = run_cli("show", path, "--restart", "0", "--out", tmp_path / "grasp.png")
+    assert done.returncode == 0, done.stderr
+    done = run_cli("plot", path, "--out", tmp_path / "figs")
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "figs" / "regions.png").stat().st_size > 10_000
+
+
+def test_sweep_with_regions(tmp_path):
+    pytest.importorskip("pyarrow")
+    cells = jg.sweep_grid(["box"], ["7:0"], ["first"], "0:1", 3, regions=(0.5,))
+    assert cells[0].name.endswith("_reg0.5")
+    table = jg.sweep(cells, tmp_path / "sweep", progress=False)
+    assert table.column("region_ratios").to_pylist() == [[0.5]] * 3
+    assert all(m[0] > 0 for m in table.column("region_margin_min").to_pylist())

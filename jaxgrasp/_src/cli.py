@@ -43,8 +43,15 @@ def _ratios(text, name):
     return [check_ratio(x) for x in _floats(text, len(text.split(",")), name)]
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """Usage errors in one line, as every other bad input (argparse prints the usage first)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _parser():
-    parser = argparse.ArgumentParser(
+    parser = _OneLineParser(
         prog="jaxgrasp",
         description="Force-closure grasps on discretised 3-D objects "
         "(Roa & Suárez 2007, Algorithms 1 and 2).",
