@@ -127,3 +127,16 @@ def primitive_wrenches(points, normals, center, torque_scale, model: ContactMode
 def object_wrenches(obj, model: ContactModel):
     """(N, m, 6) float64: the primitive wrenches of every point of an object (NumPy)."""
     return primitive_wrenches(obj.points, obj.normals, obj.center, obj.torque_scale, model)
+
+
+def frame_wrenches(obj) -> np.ndarray:
+    """(N, 3, 6) float64: the wrenches of each point's inward normal n and tangents t1, t2.
+
+    Every primitive wrench of a point is their combination: edge j is (w_n + μ (cos θ_j w_t1 +
+    sin θ_j w_t2)) / sqrt(1 + μ²), so for any direction u, u · w_j <= (u · w_n + μ |(u · w_t1,
+    u · w_t2)|) / sqrt(1 + μ²): a bound on a point's best wrench from three products, not m.
+    """
+    t1, t2 = tangent_basis(obj.normals)
+    forces = np.stack([obj.normals, t1, t2], axis=1)  # (N, 3, 3)
+    arm = (obj.points - obj.center)[:, None, :]
+    return np.concatenate([forces, np.cross(arm, forces) / obj.torque_scale], axis=-1)

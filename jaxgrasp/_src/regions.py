@@ -27,6 +27,7 @@ over all grasps at once, and margins from a k-d tree.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -39,13 +40,19 @@ from scipy.spatial import cKDTree
 
 from jaxgrasp._src import batching, compilation, progress
 from jaxgrasp._src.checks import check_grasps
-from jaxgrasp._src.contact import ContactModel, object_wrenches
+from jaxgrasp._src.contact import ContactModel, frame_wrenches, object_wrenches
 from jaxgrasp._src.errors import InputError
 from jaxgrasp._src.graph import CLOUD_K, neighbour_graph
 from jaxgrasp._src.hull import hull
 from jaxgrasp._src.objects import GraspObject
 from jaxgrasp._src.quality import simplex_facets
-from jaxgrasp._src.sizes import MARGIN_NEIGHBOURS, RESTART_CHUNK, SPREAD_FACETS, pad_points
+from jaxgrasp._src.sizes import (
+    MARGIN_NEIGHBOURS,
+    RESTART_CHUNK,
+    SCREEN_ROWS,
+    SPREAD_FACETS,
+    pad_points,
+)
 from jaxgrasp._src.tolerances import FC_TOL, ZONE_SCREEN_SLACK
 
 DEFAULT_RATIO = 0.5
@@ -174,21 +181,24 @@ def contact_regions(
     live = np.flatnonzero(g[:, 0] >= 0)
     chunks = [live[s : s + RESTART_CHUNK] for s in range(0, len(live), RESTART_CHUNK)]
     padded = pad_points(table.reshape(len(table), -1).T).T.reshape(-1, table.shape[1], 6)
+    frames = pad_points(frame_wrenches(obj).reshape(len(table), -1).T).T.reshape(-1, 3, 6)
     with progress.bar("Contact regions", len(live), progress_bar, unit="grasp"):
         parts = batching.thread_map(lambda c: _hulls(table, model, g[c]), chunks)
         hulls = [h for part in parts for h in part]
         quality = np.zeros(len(g))
         quality[live] = [h.quality for h in hulls]
         targets = [_facet_targets(h, kind, value, r) for h, r in zip(hulls, live)]
+        graph, description = neighbour_graph(obj, graph_k)
+        within = graph if connected else None
         qualifying = batching.thread_map(
-            lambda c: _qualifying(table, padded, model, c, hulls, targets, live), chunks
+            lambda c: _qualifying(table, padded, frames, model, c, hulls, targets, live, g, within),
+            chunks,
         )
     ok = live[quality[live] > 0]
     found = {r: q for part in qualifying for r, q in part.items()}
     pairs = [(r, i) for r in ok for i in range(model.fingers)]
     seeds = np.array([g[r, i] for r, i in pairs], dtype=np.int64)
     sets = [found[r][i] for r, i in pairs]
-    graph, description = neighbour_graph(obj, graph_k)
     chosen = _components(graph, sets, seeds) if connected else sets
     margins = _margins(obj.points, chosen, seeds)
 
@@ -401,121 +411,150 @@ def _qhull(wrenches):
 
 
 @jax.jit
-def _zone_passes(table, normals, targets, incidence, slack):
-    """Which points meet every zone of each contact, for B grasps at once.
+def _simplex_passes(wrenches, normals, targets):
+    """Which points meet every zone of each contact of B 6-simplex grasps, exactly.
+
+    Zone j is every facet but facet j (opposite vertex j): a point meets it when the facets whose
+    inequality it fails are at most facet j.
 
     Args:
-      table: (N, m, 6) every point's primitive wrenches.
-      normals: (B, F, 6) and targets (B, F): inequalities normals · w >= targets; the last is
-        always met (zero normal, target -1) and stands in for a missing zone's.
-      incidence: (B, n*m, K) the inequalities of each zone (contact-major).
-      slack: a point meets an inequality within this much.
+      wrenches: (N, 6) every point's wrench; normals (B, 7, 6) and targets (B, 7) the facets.
     Returns:
-      (B, n, N) bool: the point has, for every zone of the contact, a wrench meeting all of the
-      zone's inequalities.
+      (B, 7, N) bool.
     """
-    n_points, m = table.shape[0], table.shape[1]
 
     def one(args):
-        a, e, zones = args
-        d = jnp.einsum("pjc,fc->pjf", table, a) - e  # (N, m, F)
-        met = jnp.max(jnp.min(d[:, :, zones], axis=-1), axis=1) >= -slack  # (N, n*m)
-        return jnp.all(met.reshape(n_points, -1, m), axis=-1).T
+        a, e = args
+        unmet = (wrenches @ a.T < e).astype(jnp.int32)  # (N, 7)
+        return (jnp.sum(unmet, axis=1, keepdims=True) == unmet).T  # no unmet facet but j
 
-    return jax.lax.map(one, (normals, targets, incidence))
+    return jax.lax.map(one, (normals, targets))
 
 
-def _qualifying(table, padded, model, rows, hulls, targets, live):
-    """{grasp: [n int arrays]} the points qualifying for each contact of the grasps `rows`."""
+@functools.partial(jax.jit, static_argnums=0)
+def _screen_passes(m, frames, normals, targets, mu, slack):
+    """Which points may meet every zone of each contact, for B grasps at once: a necessary
+    condition, one inequality a zone (normals · w >= targets within slack), by the bound on a
+    point's best wrench of contact.frame_wrenches (the whole friction cone's, not the edges').
+
+    Args:
+      m: inequalities per contact: its wrenches' zones times the rows of each (static).
+      frames: (N, 3, 6) each point's normal and tangent wrenches; mu: the friction coefficient.
+      normals: (B, n*m, 6) and targets (B, n*m), contact-major; a wrench with no zone has zero
+        normals and targets -1, always met.
+    Returns:
+      (B, n, N) bool.
+    """
+    n_points = frames.shape[0]
+
+    def one(args):
+        a, e = args
+        d = jnp.einsum("pkc,zc->pkz", frames, a)  # (N, 3, n*m)
+        best = (d[:, 0] + mu * jnp.sqrt(d[:, 1] ** 2 + d[:, 2] ** 2)) / jnp.sqrt(1 + mu**2)
+        return jnp.all((best - e >= -slack).reshape(n_points, -1, m), axis=-1).T
+
+    return jax.lax.map(one, (normals, targets))
+
+
+def _qualifying(table, padded, frames, model, rows, hulls, targets, live, grasps, graph):
+    """{grasp: [n int arrays]} the points qualifying for each contact of the grasps `rows`.
+
+    A contact's own point always qualifies (by the rule; rounding cannot drop it). With a graph,
+    only the points connected to the contact among those passing the kernel are tested exactly:
+    its region lies among them."""
     index = np.searchsorted(live, rows)
     chosen = [j for j in index if hulls[j].quality > 0]
     out = {}
     if chosen:
-        n, m = model.fingers, table.shape[1]
-        exact = model.simplex
-        normals, offsets, incidence = (
-            _simplex_zones(hulls, targets, chosen)
-            if exact
-            else _screen_zones(hulls, targets, chosen, n * m)
-        )
-        passes = np.asarray(
-            compilation.run(
-                _zone_passes,
-                jnp.asarray(padded),
-                jnp.asarray(normals),
-                jnp.asarray(offsets),
-                jnp.asarray(incidence),
-                jnp.asarray(0.0 if exact else ZONE_SCREEN_SLACK),
-            )
-        )[:, :, : len(table)]
+        m = table.shape[1]
+        if model.simplex:
+            normals, offsets = _simplex_zones(hulls, targets, chosen)
+            args = (_simplex_passes, padded[:, 0], normals, offsets)
+        else:
+            spreads = {j: _spread_facets(hulls[j]) for j in chosen}
+            normals, offsets = _screen_zones(hulls, targets, chosen, spreads)
+            args = (_screen_passes, frames, normals, offsets, model.mu, ZONE_SCREEN_SLACK)
+        kernel, *arrays = args
+        static = () if model.simplex else (m * SCREEN_ROWS,)
+        passes = np.array(compilation.run(kernel, *map(jnp.asarray, arrays), static=static))
         for b, j in enumerate(chosen):
-            candidates = [np.flatnonzero(p) for p in passes[b]]
-            if not exact:
-                h, e = hulls[j], targets[j]
-                candidates = [_exact(table, h, e, i, c, m) for i, c in enumerate(candidates)]
-            out[int(live[j])] = candidates
+            seeds = grasps[live[j]]
+            passes[b, np.arange(len(seeds)), seeds] = True
+            sets = [np.flatnonzero(p[: len(table)]) for p in passes[b]]
+            if not model.simplex:
+                if graph is not None:
+                    sets = [np.sort(c) for c in _components(graph, sets, seeds)]
+                h, e, spread = hulls[j], targets[j], spreads[j]
+                sets = [_exact(table, h, e, spread, i, c, m) for i, c in enumerate(sets)]
+                sets = [c if s in c else np.union1d(c, [s]) for c, s in zip(sets, seeds)]
+            out[int(live[j])] = sets
     progress.report(len(rows))
     return out
 
 
 def _simplex_zones(hulls, targets, chosen):
-    """Exact inequalities for 6-simplices: zone j is every facet but the one opposite j."""
-    b = RESTART_CHUNK
-    normals = np.zeros((b, 8, 6))
-    offsets = np.full((b, 8), -1.0)
+    """The facets of 6-simplices, padded to RESTART_CHUNK grasps (the padding is never read)."""
+    normals = np.zeros((RESTART_CHUNK, 7, 6))
+    offsets = np.zeros((RESTART_CHUNK, 7))
     for k, j in enumerate(chosen):
-        normals[k, :7], offsets[k, :7] = hulls[j].normals, targets[j]
-    incidence = np.broadcast_to(np.array(hulls[chosen[0]].zones), (b, 7, 6))
-    return normals, offsets, np.ascontiguousarray(incidence)
+        normals[k], offsets[k] = hulls[j].normals, targets[j]
+    return normals, offsets
 
 
-def _screen_zones(hulls, targets, chosen, n_zones):
-    """A necessary condition per zone: the mean of its inequalities (one row each)."""
-    b = RESTART_CHUNK
-    normals = np.zeros((b, n_zones + 1, 6))
-    offsets = np.full((b, n_zones + 1), -1.0)
-    incidence = np.full((b, n_zones, 1), n_zones)
+def _screen_zones(hulls, targets, chosen, spreads):
+    """Necessary conditions per zone, SCREEN_ROWS inequalities each: the mean of all of the
+    zone's, then the most spread out of its own."""
+    n_zones = len(hulls[chosen[0]].zones)
+    normals = np.zeros((RESTART_CHUNK, n_zones, SCREEN_ROWS, 6))
+    offsets = np.full((RESTART_CHUNK, n_zones, SCREEN_ROWS), -1.0)
     for k, j in enumerate(chosen):
-        h, e = hulls[j], targets[j]
+        h, e, spread = hulls[j], targets[j], spreads[j]
         for z, facets in enumerate(h.zones):
             if facets is not None:
-                normals[k, z] = h.normals[facets].mean(axis=0)
-                offsets[k, z] = e[facets].mean()
-                incidence[k, z, 0] = z
-    return normals, offsets, incidence
+                normals[k, z, 0] = h.normals[facets].mean(axis=0)
+                offsets[k, z, 0] = e[facets].mean()
+                few = spread[z, : SCREEN_ROWS - 1]
+                normals[k, z, 1:], offsets[k, z, 1:] = h.normals[few], e[few]
+    return normals.reshape(RESTART_CHUNK, -1, 6), offsets.reshape(RESTART_CHUNK, -1)
 
 
-def _exact(table, h, e, contact, candidates, m):
+def _exact(table, h, e, spread, contact, candidates, m):
     """The candidates (int array) that meet every zone of `contact` exactly.
 
-    First against a few well-spread facets of each zone (a necessary condition that drops most
-    candidates cheaply), then the survivors against all of them."""
-    zones = [f for f in h.zones[contact * m : (contact + 1) * m] if f is not None]
-    if not zones or len(candidates) == 0:
+    First against a few well-spread facets of each zone (`spread`, a necessary condition that
+    drops most candidates cheaply), then the survivors against all of them."""
+    rows = [z for z in range(contact * m, (contact + 1) * m) if h.zones[z] is not None]
+    if not rows or len(candidates) == 0:
         return candidates
-    for facets_of in (lambda f: _spread(h.normals, f), lambda f: f):
-        facets = [facets_of(f) for f in zones]
-        starts = np.cumsum([0] + [len(f) for f in facets[:-1]])
-        flat = np.concatenate(facets)
-        d = table[candidates] @ h.normals[flat].T - e[flat]  # (c, m, Σ K)
-        met = np.any(np.minimum.reduceat(d, starts, axis=-1) >= 0, axis=1)  # (c, zones)
-        candidates = candidates[np.all(met, axis=1)]
-        if len(candidates) == 0:
-            break
-    return candidates
+    w = table[candidates].reshape(-1, 6)  # (c m, 6)
+    few = spread[rows]  # (zones, S)
+    d = (w @ h.normals[few.ravel()].T).reshape(len(candidates), m, *few.shape) - e[few]
+    candidates = candidates[np.all(np.any(np.min(d, axis=-1) >= 0, axis=1), axis=1)]
+    if len(candidates) == 0:
+        return candidates
+    facets = np.concatenate([h.zones[z] for z in rows])
+    starts = np.cumsum([0] + [len(h.zones[z]) for z in rows[:-1]])
+    d = table[candidates] @ h.normals[facets].T - e[facets]  # (c, m, Σ K)
+    met = np.any(np.minimum.reduceat(d, starts, axis=-1) >= 0, axis=1)  # (c, zones)
+    return candidates[np.all(met, axis=1)]
 
 
-def _spread(normals, facets, count=SPREAD_FACETS):
-    """`count` of the facets whose normals are farthest apart (greedy farthest-point order)."""
-    if len(facets) <= count:
-        return facets
-    a = normals[facets]
-    chosen = [0]
-    distance = 1.0 - a @ a[0]
-    for _ in range(count - 1):
-        chosen.append(int(np.argmax(distance)))
-        distance = np.minimum(distance, 1.0 - a @ a[chosen[-1]])
-    return facets[chosen]
+def _spread_facets(h, count=SPREAD_FACETS):
+    """(n m, count) facet indices per zone, as far apart in direction as a greedy farthest-point
+    order finds them (repeats where a zone has fewer); rows of -1 for wrenches with no zone."""
+    valid = [z for z, f in enumerate(h.zones) if f is not None]
+    width = max(len(h.zones[z]) for z in valid)
+    idx = np.stack([np.resize(h.zones[z], width) for z in valid])  # (V, width), cyclic repeats
+    a = h.normals[idx]  # (V, width, 6)
+    every = np.arange(len(valid))
+    chosen = np.zeros((len(valid), count), np.int64)
+    distance = 1.0 - np.einsum("vkx,vx->vk", a, a[:, 0])
+    for c in range(1, count):
+        chosen[:, c] = np.argmax(distance, axis=1)
+        distance = np.minimum(distance, 1.0 - np.einsum("vkx,vx->vk", a, a[every, chosen[:, c]]))
+    out = np.full((len(h.zones), count), -1, np.int64)
+    out[valid] = np.take_along_axis(idx, chosen, axis=1)
+    return out
 
 
 # ------------------------------------------------------------------------- components, margins

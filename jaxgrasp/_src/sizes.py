@@ -52,6 +52,10 @@ SEPARATION_CALL = 1 << 12
 # a region holding all of them is measured against every point.
 MARGIN_NEIGHBOURS = 64
 
+# Contact regions, the kernel's necessary condition: inequalities per zone (their mean, then the
+# most spread out of the zone's own): each costs three products per point.
+SCREEN_ROWS = 4
+
 # Contact regions, host test of a zone's candidates: facets of each zone tried first (the most
 # spread out), before the survivors meet all of them.
 SPREAD_FACETS = 8
