@@ -1,6 +1,6 @@
 """Benchmark of jaxgrasp against plain NumPy/SciPy references (scripts/bench_reference.py).
 
-    python scripts/bench.py [--quick] [--only W1,W2,W3,W3-cold,W4,W5,W6] [--repeats 3]
+    python scripts/bench.py [--quick] [--only W1,W2,W3,W3-cold,W4,W5,W6,W7] [--repeats 3]
                             [--ref-budget 60] [--w2-restarts 100] [--w2-repeats 1]
                             [--w5-restarts 100] [--json PATH]
 
@@ -25,6 +25,9 @@ that everything runs: CI uses it and asserts nothing about time):
   W5  "knight", mu 0.5, 8 cone edges, 3 fingers, --w5-restarts (100) restarts, "first".
   W6  the YCB power drill (16,384 faces, not watertight), mu 0.5, 8 cone edges, 4 fingers,
       --w5-restarts (100) restarts, "first".
+  W7  jg.contact_regions at ratio 0.5 on the knight: 1000 final grasps of 7 frictionless
+      fingers, and 100 of 4 fingers mu 0.2 m 8 (hulls included), against the point-by-point
+      breadth-first-search reference of tests/reference_regions.py; agreement: the same regions.
 
 Each workload runs in a fresh worker process, so that its peak memory is its own: "peak RSS" is
 the worker's resident-set high-water (resource.getrusage ru_maxrss) when the jaxgrasp timings
@@ -67,7 +70,7 @@ MESHES = os.path.join(HERE, "..", "data", "meshes")  # the repository's meshes (
 ORIGINAL_KNIGHT = os.path.join(MESHES, "knight", "staunton_knight_original.stl")
 CRACKER_BOX = os.path.join(MESHES, "ycb", "003_cracker_box", "textured.obj")
 POWER_DRILL = os.path.join(MESHES, "ycb", "035_power_drill", "textured.obj")
-WORKLOADS = ("W1", "W2", "W3", "W3-cold", "W4", "W5", "W6")
+WORKLOADS = ("W1", "W2", "W3", "W3-cold", "W4", "W5", "W6", "W7")
 QUALITY_RTOL = 1e-9
 
 
@@ -501,6 +504,80 @@ def w4(args):
     return [row for row, *_ in rows]
 
 
+def w7(args):
+    sys.path.insert(0, os.path.join(HERE, "..", "tests"))  # the tests' independent reference
+    from reference_regions import ref_contact_regions, ref_mesh_neighbours
+
+    import jaxgrasp as jg
+
+    obj, rows = load("knight"), []
+    for model, count in [
+        (jg.ContactModel(7), 50 if args.quick else 1000),
+        (jg.ContactModel(4, mu=0.2, cone_edges=8), 8 if args.quick else 100),
+    ]:
+        res = jg.synthesize(obj, model, restarts=count, seed=0, strategy="first")
+        grasps = res.opt.grasps[res.fc.found]
+        walls = []
+        for _ in range(1 + max(1, args.repeats)):  # the first call compiles
+            start = time.perf_counter()
+            reg = jg.contact_regions(obj, model, grasps, ratio=0.5)
+            walls.append(time.perf_counter() - start)
+        row = dict(
+            workload="W7",
+            phase="regions",
+            object=obj.source,
+            n_points=obj.n_points,
+            fingers=model.fingers,
+            mu=model.mu,
+            cone_edges=model.cone_edges,
+            strategy="-",
+            restarts=len(grasps),
+            unit="grasps",
+            compile_s=max(0.0, walls[0] - median(walls[1:])),
+            first_call_s=walls[0],
+            run_s=median(walls[1:]),
+            calls_s=walls[1:],
+            peak_rss_mib=peak_rss_mib(),
+            mean_final_q=float(reg.quality.mean()),
+            mean_region_size=float(reg.sizes.mean()),
+        )
+        rows.append((row, model, grasps, reg))
+    neighbours = ref_mesh_neighbours(obj.mesh.faces)
+    for row, model, grasps, reg in rows:  # the references, after every jaxgrasp timing (RSS)
+        if args.ref_budget <= 0:
+            continue
+        edges = jg.force_directions(obj, model)
+        done, spent, same, peak = 0, 0.0, 0, None
+        while done < len(grasps) and spent < args.ref_budget / 2:
+            if peak is None:
+                tracemalloc.start()
+            start = time.perf_counter()
+            ref = ref_contact_regions(
+                *(obj.points, obj.normals, obj.center, obj.torque_scale, grasps[done]),
+                neighbours,
+                mu=model.mu,
+                m=model.cone_edges,
+                ratio=0.5,
+                edges=edges,
+            )
+            spent += time.perf_counter() - start
+            if peak is None:
+                peak = tracemalloc.get_traced_memory()[1] / 2**20
+                tracemalloc.stop()
+            same += all(
+                np.array_equal(np.sort(a), b) for a, b in zip(reg.regions[done], ref["regions"])
+            )
+            done += 1
+        row.update(
+            ref_restarts=done,
+            ref_s_per_restart=spent / done,
+            ref_peak_mib=peak,
+            agreement=f"{same}/{done} same regions",
+            agree=same,
+        )
+    return [row for row, *_ in rows]
+
+
 # ------------------------------------------------------------------------------- the report
 def fmt(x, spec):
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
@@ -572,10 +649,11 @@ def print_tables(rows, scaling):
     )
     print(
         "\nratio = reference s/restart / jaxgrasp s/restart of the row's phase (the references "
-        "implement Algorithm 2 and the quality only); peak RSS: the worker process's high-water "
-        "(getrusage) before its references ran; ref peak: tracemalloc over the first reference "
-        "restart; agreement: final quality within 1e-9 relative (ties between equally good swaps "
-        "are broken toward the library's choice, see the module docstring)."
+        "implement Algorithm 2, the quality and the contact regions); peak RSS: the worker "
+        "process's high-water (getrusage) before its references ran; ref peak: tracemalloc "
+        "over the first reference restart; agreement: final quality within 1e-9 relative "
+        "(ties between equally good swaps are broken toward the library's choice, see the "
+        "module docstring), or the same regions point for point (W7)."
     )
     if not scaling:
         return
@@ -643,6 +721,7 @@ def worker(args):
         "W4": w4,
         "W5": w5,
         "W6": w6,
+        "W7": w7,
     }
     out = workers[args.worker](args)
     rows, scaling = out if isinstance(out, tuple) else (out, [])

@@ -5,7 +5,8 @@
 Runs the sweep the README shows (knight, frictionless 7 fingers and μ = 0.2 with 4 fingers,
 strategy best, seeds 0 and 1) in a temporary folder, plots it, and keeps two pictures:
 docs/initial_vs_final.png and docs/grasp.png (the frictional restart with the median final
-quality).
+quality). Then a sweep with contact regions (knight and box, 7 frictionless fingers and 4 at
+μ = 0.5, strategy first, ratios 0.1 to 0.9): docs/regions.png.
 """
 
 import argparse
@@ -68,9 +69,32 @@ def main():
         os.path.join(DOCS, "initial_vs_final.png"),
     )
     shutil.copy(os.path.join(work, "grasp.png"), os.path.join(DOCS, "grasp.png"))
+    regions = os.path.join(work, "regions")
+    jaxgrasp(
+        "sweep",
+        "--objects",
+        "knight,box",
+        "--model",
+        "7:0",
+        "--model",
+        "4:0.5:8",
+        "--strategy",
+        "first",
+        "--restarts",
+        str(args.restarts),
+        "--regions",
+        "0.1,0.25,0.5,0.75,0.9",
+        "--out",
+        regions,
+        "--no-progress",
+    )
+    jaxgrasp("plot", regions, "--out", os.path.join(work, "regions_figures"))
+    shutil.copy(
+        os.path.join(work, "regions_figures", "regions.png"), os.path.join(DOCS, "regions.png")
+    )
     q0 = np.array([r["q_initial"] for r in frictional])
     print(
-        f"wrote docs/initial_vs_final.png and docs/grasp.png "
+        f"wrote docs/initial_vs_final.png, docs/grasp.png and docs/regions.png "
         f"(frictional mean quality {q0.mean():.3g} -> "
         f"{np.mean([r['q_final'] for r in frictional]):.3g})"
     )

@@ -1,4 +1,5 @@
-"""While a user waits: the progress bar of `synthesize`, and Ctrl-C on the command."""
+"""While a user waits: the progress bars of `synthesize` (regions included), and Ctrl-C on
+the command."""
 
 import os
 import signal
@@ -25,9 +26,11 @@ def test_progress_bar_counts_restarts_on_stderr(knight, capsys, monkeypatch):
         update(done)
 
     monkeypatch.setattr(progress, "report", spy)
-    res = jg.synthesize(knight, SLOW, restarts=4, seed=0, progress=True)
+    res = jg.synthesize(knight, SLOW, restarts=4, seed=0, progress=True, regions=(0.5,))
     assert res.fc.found.all()
-    assert sorted(counted) == [("Algorithm 1", 1)] * 4 + [("Algorithm 2", 1)] * 4
+    steps = sorted(c for c in counted if c[0] != "Contact regions")
+    assert steps == [("Algorithm 1", 1)] * 4 + [("Algorithm 2", 1)] * 4
+    assert sum(done for desc, done in counted if desc == "Contact regions") == 4
     err = capsys.readouterr().err
     assert "Algorithm 1" in err and "/4 [" in err and "restart" in err
 

@@ -280,7 +280,7 @@ def _regions(args):
             grasps,
             ratio=ratio,
             connected=not args.all_qualifying,
-            progress_bar=not args.quiet and sys.stderr.isatty(),
+            progress=not args.quiet and sys.stderr.isatty(),
         )
         for ratio in ratios
     ]

@@ -272,7 +272,7 @@ def _region_data(table, rows):
 
 def _regions(figure, data, title):
     """Region size and margin against q_min / Q: what a finger may miss, for what it keeps."""
-    from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
     fig = figure((11.5, 4.6))
     size_ax, margin_ax = fig.subplots(1, 2)
@@ -310,7 +310,7 @@ def _regions(figure, data, title):
     )
     for ax in (size_ax, margin_ax):
         ax.yaxis.set_major_locator(LogLocator(subs=(1, 2, 5)))
-        ax.yaxis.set_major_formatter(ScalarFormatter())
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.yaxis.set_minor_formatter(NullFormatter())
         ax.grid(True, which="major", color="0.92", lw=0.6)
         ax.legend(fontsize=8, framealpha=0.9, title="median, band: quartiles", title_fontsize=8)

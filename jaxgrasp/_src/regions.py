@@ -38,7 +38,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from jaxgrasp._src import batching, compilation, progress
+from jaxgrasp._src import batching, compilation
+from jaxgrasp._src import progress as waiting
 from jaxgrasp._src.checks import check_grasps
 from jaxgrasp._src.contact import ContactModel, frame_wrenches, object_wrenches
 from jaxgrasp._src.errors import InputError
@@ -145,7 +146,7 @@ def contact_regions(
     task: ArrayLike | None = None,
     connected: bool = True,
     graph_k: int = CLOUD_K,
-    progress_bar: bool = False,
+    progress: bool = False,
 ) -> ContactRegions:
     """Independent contact regions: any one point per region is a grasp of quality >= q_min.
 
@@ -160,7 +161,7 @@ def contact_regions(
         whose hull holds the origin and lies inside each grasp's hull: every pick resists them.
       connected: the component of each contact's point (default), or every qualifying point.
       graph_k: neighbours per point of a point cloud's graph (a mesh uses its triangles).
-      progress_bar: show a bar of grasps done on stderr.
+      progress: show a bar of grasps done on stderr while it runs.
     Returns:
       ContactRegions.
     Raises:
@@ -182,7 +183,7 @@ def contact_regions(
     chunks = [live[s : s + RESTART_CHUNK] for s in range(0, len(live), RESTART_CHUNK)]
     padded = pad_points(table.reshape(len(table), -1).T).T.reshape(-1, table.shape[1], 6)
     frames = pad_points(frame_wrenches(obj).reshape(len(table), -1).T).T.reshape(-1, 3, 6)
-    with progress.bar("Contact regions", len(live), progress_bar, unit="grasp"):
+    with waiting.bar("Contact regions", len(live), progress, unit="grasp"):
         parts = batching.thread_map(lambda c: _hulls(table, model, g[c]), chunks)
         hulls = [h for part in parts for h in part]
         quality = np.zeros(len(g))
@@ -488,7 +489,7 @@ def _qualifying(table, padded, frames, model, rows, hulls, targets, live, grasps
                 sets = [_exact(table, h, e, spread, i, c, m) for i, c in enumerate(sets)]
                 sets = [c if s in c else np.union1d(c, [s]) for c, s in zip(sets, seeds)]
             out[int(live[j])] = sets
-    progress.report(len(rows))
+    waiting.report(len(rows))
     return out
 
 

@@ -83,7 +83,7 @@ def synthesize(
     compile_2 = compilation.compile_seconds() - compiled_before
     found_grasps = np.where(fc.found[:, None], opt.grasps, -1)
     found_regions = tuple(
-        contact_regions(obj, model, found_grasps, ratio=ratio, progress_bar=progress)
+        contact_regions(obj, model, found_grasps, ratio=ratio, progress=progress)
         for ratio in ratios
     )
     after = time.perf_counter()
