@@ -12,6 +12,7 @@ The whole public API::
     force_directions(obj, model, contacts); grasp_wrenches(obj, model, grasp)
     sweep(sweep_grid(["knight"], ["7:0", "4:0.2:8"], ["best"], "0:4", 32), "sweep/")
     plot_results("sweep/", "figures/"); show_grasp("result.json", 0, "grasp.png")
+    sim = simulate(obj, model, opt.grasps)          # MuJoCo: do they hold? (the sim extra)
 
 Float64 is used throughout: each call turns on jax_enable_x64 for its own duration only.
 Everything else lives in jaxgrasp._src and is private.
@@ -28,6 +29,7 @@ from jaxgrasp._src.quality import force_directions, grasp_wrenches, is_force_clo
 from jaxgrasp._src.regions import ContactRegions, contact_regions
 from jaxgrasp._src.render import show_grasp
 from jaxgrasp._src.results import SCHEMA, RunStatistics, SynthesisResult
+from jaxgrasp._src.simulate import SimulationResult, UnitsWarning, simulate
 from jaxgrasp._src.sweep import read_sweep_config, sweep, sweep_grid
 from jaxgrasp._src.synthesize import synthesize
 
@@ -35,6 +37,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "SCHEMA",
+    "SimulationResult",
     "CenterWarning",
     "CentreWarning",
     "ContactModel",
@@ -45,6 +48,7 @@ __all__ = [
     "OptResult",
     "RunStatistics",
     "SynthesisResult",
+    "UnitsWarning",
     "contact_regions",
     "enable_persistent_cache",
     "find_fc_grasps",
@@ -57,6 +61,7 @@ __all__ = [
     "quality",
     "read_sweep_config",
     "show_grasp",
+    "simulate",
     "sweep",
     "sweep_grid",
     "synthesize",

@@ -2,6 +2,7 @@
 
   jaxgrasp synth FILE|NAME [--fingers 7 --mu 0 --cone-edges 8 --restarts 64 ...] --out result.json
   jaxgrasp regions RESULT --ratio 0.5[,0.75,...] --out regions.json
+  jaxgrasp simulate RESULT [--which final|initial] [--mu-sim MU] [--units m|mm] --out sim.json
   jaxgrasp quality FILE|NAME --contacts i1,i2,... [--fingers ... --mu ... --cone-edges ...]
   jaxgrasp sweep [CONFIG.toml] [--objects ... --model F:MU[:M] ... --seeds 0:4] --out DIR
   jaxgrasp plot DIR_OR_RESULT --out FIGDIR
@@ -158,6 +159,24 @@ def _parser():
     )
     regions.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    simulate = sub.add_parser(
+        "simulate", help="MuJoCo: fingertips on each grasp's contacts, a squeeze, twelve pushes"
+    )
+    simulate.add_argument("result", metavar="RESULT", help="a jaxgrasp.result/1 JSON file")
+    simulate.add_argument("--which", choices=("final", "initial"), default="final")
+    simulate.add_argument(
+        "--mu-sim", type=float, default=None, help="the simulator's friction (default: the model's)"
+    )
+    simulate.add_argument(
+        "--units", choices=("m", "mm"), default=None, help="the object's units (default: guessed)"
+    )
+    simulate.add_argument(
+        "--object", default=None, metavar="MESH", help="the mesh, when its own path is gone"
+    )
+    simulate.add_argument(
+        "--out", required=True, metavar="sim.json", help="the result file with its simulation"
+    )
+
     sweep = sub.add_parser(
         "sweep",
         help="a grid of objects x models x strategies x seeds, "
@@ -294,6 +313,41 @@ def _regions(args):
     print(f"wrote {args.out}")
 
 
+def _simulate(args):
+    import numpy as np
+
+    import jaxgrasp as jg
+    from jaxgrasp._src.results import read_result, result_model, result_object, write_json
+
+    if args.mu_sim is not None and not (np.isfinite(args.mu_sim) and args.mu_sim >= 0):
+        raise InputError(f"mu_sim must be a finite number >= 0, got {args.mu_sim}")
+    doc = read_result(args.result)
+    runs = [r for r in doc["runs"] if r.get("found")]
+    if not runs:
+        raise InputError(f"{args.result} has no run with a grasp: there is nothing to simulate")
+    obj, note = result_object(doc, args.object)
+    if obj.mesh is None:
+        raise InputError(
+            f"{doc['object']['source']}: simulation needs the object's mesh to collide"
+            + (" (pass --object MESH)" if note else "")
+        )
+    grasps = np.array([r[args.which]["contacts"] for r in runs])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", jg.UnitsWarning)
+        sim = jg.simulate(obj, result_model(doc), grasps, mu_sim=args.mu_sim, units=args.units)
+    for w in caught:
+        print(f"jaxgrasp: warning: {w.message}", file=sys.stderr)
+    for k, run in enumerate(runs):
+        run["simulation"] = dict(sim.block(k), grasp=args.which)
+    doc["simulation"] = {
+        "settings": sim.settings,
+        "disturbances": sim.disturbances.tolist(),
+    }
+    print(sim.summary())
+    write_json(args.out, doc)
+    print(f"wrote {args.out}")
+
+
 def _quality(args):
     contacts = _ints(args.contacts, "--contacts")
     fingers = args.fingers if args.fingers is not None else len(contacts)
@@ -385,6 +439,7 @@ def main(argv=None):
         commands = {
             "synth": _synth,
             "regions": _regions,
+            "simulate": _simulate,
             "quality": _quality,
             "sweep": _sweep,
             "plot": _plot,
