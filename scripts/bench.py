@@ -1,6 +1,6 @@
 """Benchmark of jaxgrasp against plain NumPy/SciPy references (scripts/bench_reference.py).
 
-    python scripts/bench.py [--quick] [--only W1,W2,W3,W3-cold,W4,W5,W6,W7] [--repeats 3]
+    python scripts/bench.py [--quick] [--only W1,W2,W3,W3-cold,W4,W5,W6,W7,W8] [--repeats 3]
                             [--ref-budget 60] [--w2-restarts 100] [--w2-repeats 1]
                             [--w5-restarts 100] [--json PATH]
 
@@ -28,6 +28,11 @@ that everything runs: CI uses it and asserts nothing about time):
   W7  jg.contact_regions at ratio 0.5 on the knight: 1000 final grasps of 7 frictionless
       fingers, and 100 of 4 fingers mu 0.2 m 8 (hulls included), against the point-by-point
       breadth-first-search reference of tests/reference_regions.py; agreement: the same regions.
+  W8  jg.simulate on the knight: 32 final grasps of 4 fingers mu 0.5 (12 disturbances each),
+      with mujoco.rollout on every core, against a plain loop of mujoco.mj_step, one grasp and
+      one disturbance at a time, on the same model; agreement: the same verdict (shift under 10 %
+      of the diagonal or not) for all twelve disturbances (a grasp that loses the object drifts
+      apart in the last digits between the two loops, which round differently).
 
 Each workload runs in a fresh worker process, so that its peak memory is its own: "peak RSS" is
 the worker's resident-set high-water (resource.getrusage ru_maxrss) when the jaxgrasp timings
@@ -70,7 +75,7 @@ MESHES = os.path.join(HERE, "..", "data", "meshes")  # the repository's meshes (
 ORIGINAL_KNIGHT = os.path.join(MESHES, "knight", "staunton_knight_original.stl")
 CRACKER_BOX = os.path.join(MESHES, "ycb", "003_cracker_box", "textured.obj")
 POWER_DRILL = os.path.join(MESHES, "ycb", "035_power_drill", "textured.obj")
-WORKLOADS = ("W1", "W2", "W3", "W3-cold", "W4", "W5", "W6", "W7")
+WORKLOADS = ("W1", "W2", "W3", "W3-cold", "W4", "W5", "W6", "W7", "W8")
 QUALITY_RTOL = 1e-9
 
 
@@ -578,6 +583,98 @@ def w7(args):
     return [row for row, *_ in rows]
 
 
+def w8(args):
+    import mujoco
+
+    import jaxgrasp as jg
+    from jaxgrasp._src import simulate as sim_module
+    from jaxgrasp._src.decompose import convex_pieces
+
+    obj = load("knight")
+    model = jg.ContactModel(4, mu=0.5, cone_edges=8)
+    count = 4 if args.quick else 32
+    res = jg.synthesize(obj, model, restarts=count, seed=0, strategy="first")
+    grasps = res.opt.grasps[res.fc.found]
+    walls = []
+    for _ in range(1 + max(1, args.repeats)):  # the first call decomposes (or reads the cache)
+        start = time.perf_counter()
+        sim = jg.simulate(obj, model, grasps, units="mm")
+        walls.append(time.perf_counter() - start)
+    row = dict(
+        workload="W8",
+        phase="simulate",
+        object=obj.source,
+        n_points=obj.n_points,
+        fingers=model.fingers,
+        mu=model.mu,
+        cone_edges=model.cone_edges,
+        strategy="-",
+        restarts=len(grasps),
+        unit="grasps",
+        compile_s=None,
+        first_call_s=walls[0],
+        run_s=median(walls[1:]),
+        calls_s=walls[1:],
+        peak_rss_mib=peak_rss_mib(),
+        mean_final_q=float(np.mean(res.opt.quality[res.fc.found])),
+        success=float(sim.success.mean()),
+    )
+    if args.ref_budget > 0:  # the plain loop: one grasp, one disturbance at a time
+        scale = 1e-3
+        diagonal = float(np.linalg.norm(np.ptp(obj.mesh.vertices, axis=0)))
+        radius = 0.02 * diagonal * scale
+        pieces = [p * scale for p in convex_pieces(obj.mesh)]
+        xml, com = sim_module._model_xml(obj, pieces, 4, model.mu, scale, radius, 0.1)
+        mj = mujoco.MjModel.from_xml_string(xml)
+        full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        disturbances = sim_module._disturbances(0.1, diagonal * scale)
+        steps = [int(round(t / sim_module.TIMESTEP_S)) for t in sim_module.STAGE_S]
+        n_push = int(round(sim_module.DISTURBANCE_S / sim_module.TIMESTEP_S))
+        done, spent, same = 0, 0.0, 0
+        while done < len(grasps) and spent < args.ref_budget / 2:
+            start = time.perf_counter()
+            p, n = obj.points[grasps[done]] * scale, obj.normals[grasps[done]]
+            surface = p - radius * n
+            pre = (
+                surface
+                - sim_module._clearance(pieces, surface[None], n[None], radius)[0][:, None] * n
+            )
+            squeezed = surface + sim_module.SQUEEZE_FORCE_N / sim_module.TIP_STIFFNESS * n
+            data = mujoco.MjData(mj)
+            data.qpos[7:] = pre.ravel()
+            for stage, (a, b) in enumerate([(pre, surface), (surface, squeezed), (squeezed,) * 2]):
+                for t in range(steps[stage]):
+                    data.ctrl[:] = (a + (t + 1) / steps[stage] * (b - a)).ravel()
+                    mujoco.mj_step(mj, data)
+            state = np.empty(mujoco.mj_stateSize(mj, full))
+            mujoco.mj_getState(mj, data, state, full)
+            com0 = sim_module._world_com(state[1:8], com)
+            shifts = []
+            for push in disturbances:
+                data = mujoco.MjData(mj)
+                mujoco.mj_setState(mj, data, state, full)
+                data.ctrl[:] = squeezed.ravel()
+                data.xfrc_applied[1] = push
+                most = 0.0
+                for _ in range(n_push):
+                    mujoco.mj_step(mj, data)
+                    moved = sim_module._world_com(data.qpos[:7], com) - com0
+                    most = max(most, float(np.linalg.norm(moved)))
+                shifts.append(most / scale)
+            spent += time.perf_counter() - start
+            limit = sim_module.RELATIVE_SHIFT * diagonal
+            same += bool(np.array_equal(np.array(shifts) < limit, sim.shift[done] < limit))
+            done += 1
+        row.update(
+            ref_restarts=done,
+            ref_s_per_restart=spent / done,
+            ref_peak_mib=None,
+            agreement=f"{same}/{done} same verdicts",
+            agree=same,
+        )
+    return [row]
+
+
 # ------------------------------------------------------------------------------- the report
 def fmt(x, spec):
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
@@ -653,7 +750,7 @@ def print_tables(rows, scaling):
         "process's high-water (getrusage) before its references ran; ref peak: tracemalloc "
         "over the first reference restart; agreement: final quality within 1e-9 relative "
         "(ties between equally good swaps are broken toward the library's choice, see the "
-        "module docstring), or the same regions point for point (W7)."
+        "module docstring), or the same regions point for point (W7), or the same verdicts (W8)."
     )
     if not scaling:
         return
@@ -722,6 +819,7 @@ def worker(args):
         "W5": w5,
         "W6": w6,
         "W7": w7,
+        "W8": w8,
     }
     out = workers[args.worker](args)
     rows, scaling = out if isinstance(out, tuple) else (out, [])
