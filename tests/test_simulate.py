@@ -140,3 +140,38 @@ def test_simulate_command(tmp_path, box):
         )
         assert bad.returncode == 2 and message in bad.stderr
         assert bad.stderr.strip().count("\n") == 0
+
+
+def test_without_the_extra_the_error_names_it(box, monkeypatch):
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now raises ImportError
+    with pytest.raises(jg.InputError, match=r'pip install -e "\.\[sim\]"'):
+        jg.simulate(box, FRICTION, [box_pair(box)], units="mm")
+
+
+def test_simulate_command_on_a_result_without_grasps(tmp_path, box):
+    res = jg.synthesize(box, jg.ContactModel(7), restarts=1, seed=0)
+    doc = res.to_dict()
+    doc["runs"][0]["found"] = False
+    path = tmp_path / "none.json"
+    path.write_text(json.dumps(doc))
+    done = subprocess.run(
+        [sys.executable, "-m", "jaxgrasp", "simulate", str(path), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 2 and "nothing to simulate" in done.stderr
+
+
+def test_sweep_with_simulation_and_its_figure(tmp_path):
+    pytest.importorskip("pyarrow")
+    pytest.importorskip("matplotlib")
+    cells = jg.sweep_grid(["box"], ["4:0.5:8"], ["first"], "0:1", 2, simulate=True)
+    assert cells[0].name.endswith("_sim")
+    with pytest.warns(jg.UnitsWarning):
+        table = jg.sweep(cells, tmp_path / "sweep", progress=False)
+    success = table.column("sim_success").to_pylist()
+    held = table.column("sim_held").to_pylist()
+    assert len(success) == 2 and all(s is not None for s in success)
+    assert all(0 <= h <= 1 for h in held) and all(s == (h == 1) for s, h in zip(success, held))
+    paths = jg.plot_results(tmp_path / "sweep", tmp_path / "figures")
+    assert any(p.endswith("simulation.png") for p in paths)

@@ -176,6 +176,7 @@ def _parser():
     simulate.add_argument(
         "--out", required=True, metavar="sim.json", help="the result file with its simulation"
     )
+    simulate.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sweep = sub.add_parser(
         "sweep",
@@ -204,6 +205,12 @@ def _parser():
         default=None,
         metavar="RATIO[,RATIO...]",
         help="also contact regions of each final grasp at these ratios q_min / Q",
+    )
+    sweep.add_argument(
+        "--simulate",
+        action="store_true",
+        help="also MuJoCo's verdict on each final grasp (the sim extra; columns sim_success, "
+        "sim_held)",
     )
     sweep.add_argument("--executor", choices=("local", "dask"), default="local")
     sweep.add_argument(
@@ -317,7 +324,13 @@ def _simulate(args):
     import numpy as np
 
     import jaxgrasp as jg
-    from jaxgrasp._src.results import read_result, result_model, result_object, write_json
+    from jaxgrasp._src.results import (
+        add_simulation,
+        read_result,
+        result_model,
+        result_object,
+        write_json,
+    )
 
     if args.mu_sim is not None and not (np.isfinite(args.mu_sim) and args.mu_sim >= 0):
         raise InputError(f"mu_sim must be a finite number >= 0, got {args.mu_sim}")
@@ -334,15 +347,17 @@ def _simulate(args):
     grasps = np.array([r[args.which]["contacts"] for r in runs])
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", jg.UnitsWarning)
-        sim = jg.simulate(obj, result_model(doc), grasps, mu_sim=args.mu_sim, units=args.units)
+        sim = jg.simulate(
+            obj,
+            result_model(doc),
+            grasps,
+            mu_sim=args.mu_sim,
+            units=args.units,
+            progress=not args.quiet and sys.stderr.isatty(),
+        )
     for w in caught:
         print(f"jaxgrasp: warning: {w.message}", file=sys.stderr)
-    for k, run in enumerate(runs):
-        run["simulation"] = dict(sim.block(k), grasp=args.which)
-    doc["simulation"] = {
-        "settings": sim.settings,
-        "disturbances": sim.disturbances.tolist(),
-    }
+    add_simulation(doc, sim, args.which)
     print(sim.summary())
     write_json(args.out, doc)
     print(f"wrote {args.out}")
@@ -363,8 +378,11 @@ def _sweep(args):
         if args.objects or args.model:
             raise InputError("give either CONFIG.toml or --objects/--model, not both")
         cells = sw.read_sweep_config(args.config)
-        if args.regions:
-            raise InputError("with CONFIG.toml, give the regions there (regions = [0.5])")
+        if args.regions or args.simulate:
+            raise InputError(
+                "with CONFIG.toml, give regions and simulate there (regions = [0.5], "
+                "simulate = true)"
+            )
     else:
         if not args.objects:
             raise InputError("give CONFIG.toml or --objects (e.g. --objects knight,box)")
@@ -375,6 +393,7 @@ def _sweep(args):
             args.seeds,
             args.restarts,
             regions=_ratios(args.regions, "--regions") if args.regions else (),
+            simulate=args.simulate,
         )
     table = sw.sweep(
         cells,

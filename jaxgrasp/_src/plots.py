@@ -40,7 +40,8 @@ _GENERIC_NAMES = {
 
 def plot_results(source: str | os.PathLike, out_dir: str | os.PathLike) -> list[str]:
     """Writes initial_vs_final, quality_vs_iteration and improvement_factor (PNG and SVG), and
-    regions when the restarts have contact regions (region size and margin against q_min / Q).
+    regions when the restarts have contact regions (region size and margin against q_min / Q),
+    and simulation when they were simulated (MuJoCo's success against the final quality).
 
     Args:
       source: a `jaxgrasp.result/1` file, or a sweep folder holding `restarts.parquet` (one row
@@ -69,6 +70,7 @@ def plot_results(source: str | os.PathLike, out_dir: str | os.PathLike) -> list[
             "q1": np.array([table["q_final"][i] for i in rows[g]]),
             "history": histories.get(g, []),
             "regions": _region_data(table, rows[g]),
+            "sim": _simulation_data(table, rows[g]),
             "label": _label(g, varying),
             "short": _label(g, [c for c in varying if c != "object" or not split]),
             "panel": g[0] if split else "",
@@ -93,6 +95,8 @@ def plot_results(source: str | os.PathLike, out_dir: str | os.PathLike) -> list[
     ]
     if any(d["regions"] for d in data.values()):
         figures.append(("regions", _regions))
+    if any(len(d["sim"][0]) for d in data.values()):
+        figures.append(("simulation", _simulation))
     for name, draw in figures:
         fig = draw(figure, data, title)
         for ext in ("png", "svg"):
@@ -268,6 +272,48 @@ def _region_data(table, rows):
             sizes.append(table["region_size_mean"][i][k])
             margins.append(table["region_margin_median"][i][k])
     return {r: (np.array(a, float), np.array(b, float)) for r, (a, b) in sorted(out.items())}
+
+
+def _simulation_data(table, rows):
+    """(final qualities (K,), share of disturbances held (K,), held all (K,)) of the simulated
+    restarts among rows."""
+    held = table.get("sim_held") or [None] * len(table["q_final"])
+    keep = [i for i in rows if held[i] is not None and np.isfinite(held[i])]
+    return (
+        np.array([table["q_final"][i] for i in keep], float),
+        np.array([held[i] for i in keep], float),
+        np.array([bool(table["sim_success"][i]) for i in keep], bool),
+    )
+
+
+def _simulation(figure, data, title):
+    """MuJoCo's verdict against the final quality: each grasp's share of the twelve disturbances
+    held, and the success rate (all twelve held) per quality tercile."""
+    fig = figure((7.5, 4.8))
+    ax = fig.subplots()
+    for d in data.values():
+        q, held, success = d["sim"]
+        if not len(q):
+            continue
+        ax.scatter(q, held, s=20, alpha=0.6, edgecolors="none", **d["style"])
+        order = np.argsort(q)
+        thirds = [part for part in np.array_split(order, min(3, len(q))) if len(part)]
+        ax.plot(
+            [np.median(q[t]) for t in thirds],
+            [np.mean(success[t]) for t in thirds],
+            color=d["style"]["color"],
+            lw=2,
+            label=f"{_prefix(d['label'])}{np.mean(success):.0%} of {len(q)} held all",
+        )
+    ax.set(
+        xlabel=f"final {QUALITY}",
+        ylabel="held (dots: share of the 12 disturbances; line: success rate per tercile)",
+        ylim=(-0.05, 1.05),
+    )
+    ax.grid(True, color="0.92", lw=0.6)
+    ax.legend(fontsize=8, framealpha=0.9)
+    ax.set_title(f"MuJoCo: do the grasps hold?\n{title}", fontsize=11)
+    return fig
 
 
 def _regions(figure, data, title):

@@ -51,6 +51,10 @@ TABLE_COLUMNS = (
     ("region_size_mean", "list<float64>"),
     ("region_margin_median", "list<float64>"),
     ("region_margin_min", "list<float64>"),
+    # MuJoCo's verdict on the final grasp (jg.simulate), when asked: held under all twelve
+    # disturbances, and the share of them held; null when not simulated.
+    ("sim_success", "bool"),
+    ("sim_held", "float64"),
 )
 COLUMNS = tuple(name for name, _ in TABLE_COLUMNS)
 
@@ -330,6 +334,10 @@ def table_rows(doc: dict, **fixed) -> dict:
                 "contacts_initial": run["initial"]["contacts"] if found else [],
                 "contacts_final": run["final"]["contacts"] if found else [],
                 **_region_columns(run.get("regions", []) if found else []),
+                "sim_success": run["simulation"]["success"] if "simulation" in run else None,
+                "sim_held": (
+                    float(np.mean(run["simulation"]["held"])) if "simulation" in run else None
+                ),
             }
         )
     return {c: [row[c] for row in rows] for c in COLUMNS}
@@ -359,6 +367,14 @@ def arrow_table(rows: dict):
     }
     schema = pa.schema([(name, types[kind]) for name, kind in TABLE_COLUMNS])
     return pa.Table.from_pydict({c: rows[c] for c in COLUMNS}, schema=schema)
+
+
+def add_simulation(doc: dict, sim, which: str = "final") -> None:
+    """Writes a SimulationResult of the runs that found a grasp (in order) into the document."""
+    runs = [r for r in doc["runs"] if r.get("found")]
+    for k, run in enumerate(runs):
+        run["simulation"] = dict(sim.block(k), grasp=which)
+    doc["simulation"] = {"settings": sim.settings, "disturbances": sim.disturbances.tolist()}
 
 
 def result_model(doc: dict) -> ContactModel:

@@ -30,6 +30,7 @@ import warnings
 import numpy as np
 from scipy.spatial import ConvexHull
 
+from jaxgrasp._src import progress as waiting
 from jaxgrasp._src.batching import WORKERS
 from jaxgrasp._src.contact import ContactModel
 from jaxgrasp._src.decompose import convex_pieces
@@ -118,6 +119,7 @@ def simulate(
     mass: float = 0.1,
     tip_radius: float = 0.02,
     squeeze_force: float = SQUEEZE_FORCE_N,
+    progress: bool = False,
 ) -> SimulationResult:
     """Simulates each grasp in MuJoCo: fingertips on its contacts, a squeeze, twelve pushes.
 
@@ -131,6 +133,7 @@ def simulate(
         diagonal exceeds 2 (with a UnitsWarning), else metres.
       mass: the object's mass (kg); tip_radius: the fingertips' radius over the object's
         bounding-box diagonal; squeeze_force: each finger's press (N).
+      progress: show a bar of grasps done on stderr while it runs.
     Returns:
       SimulationResult (see the module docstring for the protocol).
     """
@@ -155,19 +158,23 @@ def simulate(
     depth = squeeze_force / TIP_STIFFNESS
     squeezed_target = surface + depth * normals
     disturbances = _disturbances(mass, diagonal * scale)
-    out = [
-        _run_chunk(
-            mujoco,
-            mj,
-            pre[s : s + CHUNK],
-            surface[s : s + CHUNK],
-            squeezed_target[s : s + CHUNK],
-            points[s : s + CHUNK],
-            com,
-            disturbances,
-        )
-        for s in range(0, len(g), CHUNK)
-    ]
+    out = []
+    with waiting.bar("Simulation", len(g), progress, unit="grasp"):
+        for s in range(0, len(g), CHUNK):
+            part = slice(s, s + CHUNK)
+            out.append(
+                _run_chunk(
+                    mujoco,
+                    mj,
+                    pre[part],
+                    surface[part],
+                    squeezed_target[part],
+                    points[part],
+                    com,
+                    disturbances,
+                )
+            )
+            waiting.report(len(g[part]))
     shift, turn, error = (np.concatenate(x) for x in zip(*out))
     diag_m = diagonal * scale
     held = (shift < RELATIVE_SHIFT * diag_m) & (turn < TURN_DEG)

@@ -24,12 +24,20 @@ from jaxgrasp._src.checks import check_count
 from jaxgrasp._src.contact import ContactModel
 from jaxgrasp._src.errors import InputError
 from jaxgrasp._src.regions import check_ratio
-from jaxgrasp._src.results import COLUMNS, arrow_table, table_rows, write_atomic, write_json
+from jaxgrasp._src.results import (
+    COLUMNS,
+    add_simulation,
+    arrow_table,
+    table_rows,
+    write_atomic,
+    write_json,
+)
 
 if typing.TYPE_CHECKING:  # pyarrow is imported where it is used
     import pyarrow
 
 EXECUTORS = ("local", "dask")
+SCHEDULER_TIMEOUT_S = 10
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,6 +52,7 @@ class Cell:
     seed: int
     restarts: int
     regions: tuple = ()  # ratios q_min / Q of the contact regions asked for
+    simulate: bool = False  # MuJoCo's verdict on the final grasps
 
     @property
     def name(self) -> str:
@@ -51,6 +60,7 @@ class Cell:
         stem = re.sub(r"[^A-Za-z0-9]+", "-", os.path.splitext(os.path.basename(self.object))[0])
         tag = hashlib.sha1(self.object.encode()).hexdigest()[:6]
         regions = "_reg" + "-".join(f"{r:g}" for r in self.regions) if self.regions else ""
+        regions += "_sim" if self.simulate else ""
         return (
             f"{stem}-{tag}_f{self.fingers}_mu{self.mu:g}_m{self.cone_edges}_"
             f"{self.strategy}_s{self.seed}_r{self.restarts}{regions}"
@@ -102,6 +112,7 @@ def sweep_grid(
     seeds: str | int | list[int] = "0:1",
     restarts: int = 32,
     regions: tuple[float, ...] = (),
+    simulate: bool = False,
 ) -> list[Cell]:
     """The cells of a sweep, in grid order (objects, then models, strategies, seeds).
 
@@ -112,7 +123,9 @@ def sweep_grid(
       seeds: "START:STOP", "1,5,9", an int or a list of ints.
       restarts: restarts per cell.
       regions: ratios q_min / Q: contact regions of every final grasp at each (table columns
-        region_ratios, region_size_mean, region_margin_min).
+        region_ratios, region_size_mean, region_margin_median, region_margin_min).
+      simulate: MuJoCo's verdict on every final grasp (jg.simulate; columns sim_success,
+        sim_held).
 
     Examples:
       >>> import jaxgrasp as jg
@@ -130,14 +143,24 @@ def sweep_grid(
     ratios = tuple(check_ratio(r) for r in regions)
     grid = itertools.product(objects, models, strategies, parse_seeds(seeds))
     return [
-        Cell(str(o), model.fingers, model.mu, model.cone_edges, s, seed, restarts, ratios)
+        Cell(
+            str(o),
+            model.fingers,
+            model.mu,
+            model.cone_edges,
+            s,
+            seed,
+            restarts,
+            ratios,
+            bool(simulate),
+        )
         for o, model, s, seed in grid
     ]
 
 
 def read_sweep_config(path: str | os.PathLike) -> list[Cell]:
-    """The cells of a TOML sweep file: keys objects, model (a list), strategy, seeds, restarts
-    and regions (a list of ratios)."""
+    """The cells of a TOML sweep file: keys objects, model (a list), strategy, seeds, restarts,
+    regions (a list of ratios) and simulate (true or false)."""
     import tomllib
 
     try:
@@ -147,7 +170,17 @@ def read_sweep_config(path: str | os.PathLike) -> list[Cell]:
         raise InputError(f"no such sweep file: {path}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise InputError(f"{path} is not valid TOML: {err}") from None
-    known = {"objects", "model", "models", "strategy", "strategies", "seeds", "restarts", "regions"}
+    known = {
+        "objects",
+        "model",
+        "models",
+        "strategy",
+        "strategies",
+        "seeds",
+        "restarts",
+        "regions",
+        "simulate",
+    }
     unknown = set(conf) - known
     if unknown:
         raise InputError(
@@ -162,6 +195,7 @@ def read_sweep_config(path: str | os.PathLike) -> list[Cell]:
         conf.get("seeds", "0:1"),
         conf.get("restarts", 32),
         listify(conf.get("regions", [])) if "regions" in conf else (),
+        bool(conf.get("simulate", False)),
     )
 
 
@@ -189,6 +223,8 @@ def run_cell(cell: Cell) -> tuple[dict, dict]:
     )
     seconds = (time.perf_counter() - start) / cell.restarts
     doc = res.to_dict()
+    if cell.simulate and res.fc.found.any():
+        add_simulation(doc, jg.simulate(obj, model, res.opt.grasps[res.fc.found]))
     rows = table_rows(
         doc,
         cell=cell.name,
@@ -286,7 +322,8 @@ def _results(todo, executor, scheduler, workers):
             n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
         )
     try:
-        with Client(scheduler or cluster) as client:
+        # A scheduler address that answers nothing fails in SCHEDULER_TIMEOUT_S, not dask's 30 s.
+        with Client(scheduler or cluster, timeout=SCHEDULER_TIMEOUT_S) as client:
             futures = {client.submit(run_cell, cell, pure=False): cell for cell in todo}
             for future in as_completed(futures):
                 yield futures[future], future.result()
