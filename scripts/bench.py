@@ -443,6 +443,29 @@ def random_grasps(rng, n_points, count, fingers):
         g[bad] = rng.integers(0, n_points, (len(bad), fingers))
 
 
+def grasps_row(workload, phase, obj, model, count, walls, **extra):
+    """A table row for a per-grasp workload (W4, W7, W8): walls are the first call, then the
+    timed ones."""
+    return dict(
+        workload=workload,
+        phase=phase,
+        object=obj.source,
+        n_points=obj.n_points,
+        fingers=model.fingers,
+        mu=model.mu,
+        cone_edges=model.cone_edges,
+        strategy="-",
+        restarts=count,
+        unit="grasps",
+        compile_s=max(0.0, walls[0] - median(walls[1:])),
+        first_call_s=walls[0],
+        run_s=median(walls[1:]),
+        calls_s=walls[1:],
+        peak_rss_mib=peak_rss_mib(),
+        **extra,
+    )
+
+
 def w4(args):
     import bench_reference as ref
 
@@ -459,22 +482,13 @@ def w4(args):
             start = time.perf_counter()
             q = jg.quality(obj, model, grasps)
             walls.append(time.perf_counter() - start)
-        row = dict(
-            workload="W4",
-            phase="quality",
-            object=obj.source,
-            n_points=obj.n_points,
-            fingers=model.fingers,
-            mu=model.mu,
-            cone_edges=model.cone_edges,
-            strategy="-",
-            restarts=count,
-            unit="grasps",
-            compile_s=max(0.0, walls[0] - median(walls[1:])),
-            first_call_s=walls[0],
-            run_s=median(walls[1:]),
-            calls_s=walls[1:],
-            peak_rss_mib=peak_rss_mib(),
+        row = grasps_row(
+            "W4",
+            "quality",
+            obj,
+            model,
+            count,
+            walls,
             mean_final_q=float(q.mean()),
             fc_fraction=float(np.mean(q > 0)),
         )
@@ -527,22 +541,13 @@ def w7(args):
             start = time.perf_counter()
             reg = jg.contact_regions(obj, model, grasps, ratio=0.5)
             walls.append(time.perf_counter() - start)
-        row = dict(
-            workload="W7",
-            phase="regions",
-            object=obj.source,
-            n_points=obj.n_points,
-            fingers=model.fingers,
-            mu=model.mu,
-            cone_edges=model.cone_edges,
-            strategy="-",
-            restarts=len(grasps),
-            unit="grasps",
-            compile_s=max(0.0, walls[0] - median(walls[1:])),
-            first_call_s=walls[0],
-            run_s=median(walls[1:]),
-            calls_s=walls[1:],
-            peak_rss_mib=peak_rss_mib(),
+        row = grasps_row(
+            "W7",
+            "regions",
+            obj,
+            model,
+            len(grasps),
+            walls,
             mean_final_q=float(reg.quality.mean()),
             mean_region_size=float(reg.sizes.mean()),
         )
@@ -600,25 +605,17 @@ def w8(args):
         start = time.perf_counter()
         sim = jg.simulate(obj, model, grasps, units="mm")
         walls.append(time.perf_counter() - start)
-    row = dict(
-        workload="W8",
-        phase="simulate",
-        object=obj.source,
-        n_points=obj.n_points,
-        fingers=model.fingers,
-        mu=model.mu,
-        cone_edges=model.cone_edges,
-        strategy="-",
-        restarts=len(grasps),
-        unit="grasps",
-        compile_s=None,
-        first_call_s=walls[0],
-        run_s=median(walls[1:]),
-        calls_s=walls[1:],
-        peak_rss_mib=peak_rss_mib(),
+    row = grasps_row(
+        "W8",
+        "simulate",
+        obj,
+        model,
+        len(grasps),
+        walls,
         mean_final_q=float(np.mean(res.opt.quality[res.fc.found])),
         success=float(sim.success.mean()),
     )
+    row["compile_s"] = None  # MuJoCo compiles nothing; the first call decomposes or reads
     if args.ref_budget > 0:  # the plain loop: one grasp, one disturbance at a time
         scale = 1e-3
         diagonal = float(np.linalg.norm(np.ptp(obj.mesh.vertices, axis=0)))
