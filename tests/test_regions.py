@@ -449,6 +449,10 @@ def test_show_and_plot_draw_the_regions(with_regions, tmp_path):
     path, _ = with_regions
     done = run_cli("show", path, "--restart", "0", "--out", tmp_path / "grasp.png")
     assert done.returncode == 0, done.stderr
+    done = run_cli("show", path, "--restart", "0", "--ratio", "0.5", "--out", tmp_path / "g.png")
+    assert done.returncode == 0, done.stderr
+    done = run_cli("show", path, "--restart", "0", "--ratio", "0.9", "--out", tmp_path / "g.png")
+    assert done.returncode == 2 and "no regions at ratio 0.9 (it has: 0.25, 0.5)" in done.stderr
     done = run_cli("plot", path, "--out", tmp_path / "figs")
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "figs" / "regions.png").stat().st_size > 10_000

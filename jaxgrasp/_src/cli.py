@@ -233,6 +233,9 @@ def _parser():
     show.add_argument(
         "--mesh", default=None, help="draw this mesh's triangles instead of the points"
     )
+    show.add_argument(
+        "--ratio", type=float, default=None, help="tint the contact regions of this ratio"
+    )
     show.add_argument("--out", required=True, metavar="grasp.png")
 
     quality = sub.add_parser("quality", help="the largest-ball quality of one grasp")
@@ -421,7 +424,8 @@ def _show(args):
     from jaxgrasp._src.render import show_grasp
 
     mesh = args.mesh if args.mesh is not None else _source_mesh(args.result)
-    print(f"wrote {show_grasp(args.result, args.restart, args.out, object_mesh=mesh)}")
+    path = show_grasp(args.result, args.restart, args.out, object_mesh=mesh, ratio=args.ratio)
+    print(f"wrote {path}")
 
 
 def _source_mesh(result_path):

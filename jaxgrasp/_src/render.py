@@ -29,6 +29,7 @@ def show_grasp(
     out_path: str | os.PathLike,
     *,
     object_mesh: trimesh.Trimesh | str | os.PathLike | None = None,
+    ratio: float | None = None,
 ) -> str:
     """Draws one restart's initial and final grasp side by side on the object.
 
@@ -42,6 +43,8 @@ def show_grasp(
       out_path: a .png or .svg path.
       object_mesh: None to draw the file's (N, 3) points as a shaded cloud, or a
         trimesh.Trimesh or mesh path (the object's frame) to draw its triangles.
+      ratio: when the run has contact regions, tint those of this ratio q_min / Q (default the
+        first in the file).
     Returns:
       out_path.
     """
@@ -76,7 +79,7 @@ def show_grasp(
         }
         for g in grasps
     ]
-    regions = (run.get("regions") or [None])[0]  # the first ratio's, when there are any
+    regions = _regions_block(run, ratio, result_path)
     elev, azim = _best_view(-np.concatenate([c["normals"] for c in contacts]), points)
     eye, right, up = _camera(elev, azim)
     if object_mesh is not None:
@@ -200,6 +203,18 @@ def _draw_contacts(ax, contacts, eye, length, size=70):
             edgecolors="#d62728",
             alpha=alpha,
         )
+
+
+def _regions_block(run, ratio, result_path):
+    """The run's regions of `ratio` (None: the first), None when it has none."""
+    blocks = run.get("regions") or []
+    if ratio is None:
+        return blocks[0] if blocks else None
+    for block in blocks:
+        if block.get("ratio") is not None and abs(block["ratio"] - ratio) < 1e-12:
+            return block
+    have = ", ".join(f"{b['ratio']:g}" for b in blocks if b.get("ratio") is not None) or "none"
+    raise InputError(f"{result_path} has no regions at ratio {ratio:g} (it has: {have})")
 
 
 REGION_COLOURS = (
