@@ -429,27 +429,14 @@ def _show(args):
 
 
 def _source_mesh(result_path):
-    """The mesh a result came from, when it can still be found (a built-in or a file that is
-    there, and is a mesh): triangles read better than the result's points. None otherwise."""
-    import json
-
-    import jaxgrasp as jg
-    from jaxgrasp._src.objects import BUILTIN_OBJECTS
-    from jaxgrasp._src.pointcloud import is_cloud_file
+    """The mesh a result came from, when it can still be found and is the result's object:
+    triangles read better than the result's points. None otherwise."""
+    from jaxgrasp._src.results import read_result, result_object
 
     try:
-        with open(result_path) as f:
-            obj = json.load(f)["object"]
-        source = obj["source"]
-        if source in BUILTIN_OBJECTS or (os.path.isfile(source) and not is_cloud_file(source)):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                loaded = jg.load_object(source)
-            if loaded.n_points == obj["n_points"]:
-                return loaded.mesh
-    except (OSError, ValueError, KeyError, TypeError):
-        pass  # show_grasp reports a bad result file itself
-    return None
+        return result_object(read_result(result_path))[0].mesh
+    except (InputError, KeyError, TypeError, ValueError):
+        return None  # show_grasp reports a bad result file itself
 
 
 def main(argv=None):

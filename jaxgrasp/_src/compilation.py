@@ -24,6 +24,14 @@ def compile_seconds() -> float:
     return _COMPILE_SECONDS[0]
 
 
+def cache_folder() -> str:
+    """jaxgrasp's cache folder: $JAXGRASP_CACHE, else $XDG_CACHE_HOME/jaxgrasp, else
+    ~/.cache/jaxgrasp (compiled kernels, and the convex pieces of simulated meshes)."""
+    return os.environ.get("JAXGRASP_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "jaxgrasp"
+    )
+
+
 def enable_persistent_cache(path: str | os.PathLike | None = None) -> str | None:
     """Keeps compiled kernels on disk, so a second identical run compiles nothing.
 
@@ -39,11 +47,7 @@ def enable_persistent_cache(path: str | os.PathLike | None = None) -> str | None
       >>> import jaxgrasp as jg
       >>> folder = jg.enable_persistent_cache()
     """
-    if path is None:
-        path = os.environ.get("JAXGRASP_CACHE") or os.path.join(
-            os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "jaxgrasp"
-        )
-    path = os.fspath(path)
+    path = os.fspath(cache_folder() if path is None else path)
     try:
         os.makedirs(path, exist_ok=True)
     except OSError:

@@ -12,6 +12,7 @@ import os
 
 import numpy as np
 
+from jaxgrasp._src.compilation import cache_folder
 from jaxgrasp._src.errors import InputError
 
 # CoACD settings: concavity threshold (relative to the object's size), and a cap on the pieces.
@@ -28,7 +29,7 @@ def convex_pieces(mesh) -> list[np.ndarray]:
     key = hashlib.sha256(
         _VERSION.encode() + vertices.tobytes() + faces.astype(np.int64).tobytes()
     ).hexdigest()[:32]
-    path = os.path.join(_cache_folder(), f"{key}.npz")
+    path = os.path.join(cache_folder(), "convex", f"{key}.npz")
     if os.path.exists(path):
         with np.load(path) as saved:
             return [saved[f"piece{i}"] for i in range(len(saved.files))]
@@ -55,10 +56,3 @@ def convex_pieces(mesh) -> list[np.ndarray]:
     except OSError:
         pass  # a read-only cache: decompose again next time
     return pieces
-
-
-def _cache_folder():
-    base = os.environ.get("JAXGRASP_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "jaxgrasp"
-    )
-    return os.path.join(base, "convex")

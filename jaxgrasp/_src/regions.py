@@ -44,7 +44,7 @@ from jaxgrasp._src.checks import check_grasps
 from jaxgrasp._src.contact import ContactModel, frame_wrenches, object_wrenches
 from jaxgrasp._src.errors import InputError
 from jaxgrasp._src.graph import CLOUD_K, neighbour_graph
-from jaxgrasp._src.hull import hull
+from jaxgrasp._src.hull import ball_radius, hull
 from jaxgrasp._src.objects import GraspObject
 from jaxgrasp._src.quality import simplex_facets
 from jaxgrasp._src.sizes import (
@@ -391,12 +391,10 @@ def _simplex_planes(vertices):
 
 def _qhull(wrenches):
     h = hull(wrenches)
-    if h is None:
+    quality = ball_radius(h)  # 0 when there is no hull or the origin is not inside
+    if quality == 0:
         return _NOT_FC
     offsets = -h.equations[:, -1]
-    quality = float(np.min(offsets))
-    if not quality > FC_TOL:
-        return _NOT_FC
     flat = h.simplices.ravel()
     order = np.argsort(flat, kind="stable")
     facet = np.repeat(np.arange(len(h.simplices)), h.simplices.shape[1])[order]
@@ -470,14 +468,25 @@ def _qualifying(table, padded, frames, model, rows, hulls, targets, live, grasps
         m = table.shape[1]
         if model.simplex:
             normals, offsets = _simplex_zones(hulls, targets, chosen)
-            args = (_simplex_passes, padded[:, 0], normals, offsets)
+            passes = compilation.run(
+                _simplex_passes,
+                jnp.asarray(padded[:, 0]),
+                jnp.asarray(normals),
+                jnp.asarray(offsets),
+            )
         else:
             spreads = {j: _spread_facets(hulls[j]) for j in chosen}
             normals, offsets = _screen_zones(hulls, targets, chosen, spreads)
-            args = (_screen_passes, frames, normals, offsets, model.mu, ZONE_SCREEN_SLACK)
-        kernel, *arrays = args
-        static = () if model.simplex else (m * SCREEN_ROWS,)
-        passes = np.array(compilation.run(kernel, *map(jnp.asarray, arrays), static=static))
+            passes = compilation.run(
+                _screen_passes,
+                jnp.asarray(frames),
+                jnp.asarray(normals),
+                jnp.asarray(offsets),
+                jnp.asarray(model.mu),
+                jnp.asarray(ZONE_SCREEN_SLACK),
+                static=(m * SCREEN_ROWS,),
+            )
+        passes = np.array(passes)  # writable: each contact's own point is set below
         for b, j in enumerate(chosen):
             seeds = grasps[live[j]]
             passes[b, np.arange(len(seeds)), seeds] = True

@@ -394,21 +394,23 @@ def result_object(doc: dict, source: str | None = None):
     """
     import warnings
 
-    from jaxgrasp._src.objects import GraspObject, load_object
+    from jaxgrasp._src.objects import BUILTIN_OBJECTS, GraspObject, load_object
+    from jaxgrasp._src.pointcloud import is_cloud_file
 
     o = doc["object"]
     points = np.asarray(o["points"], dtype=np.float64)
-    note = None
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            obj = load_object(
-                source or o["source"], center=o["center"], torque_scale=o["torque_scale"]
-            )
-    except InputError as err:
-        if source is not None:
-            raise
-        obj, note = None, f"cannot load {o['source']} ({err})"
+    path = source or o["source"]
+    obj, note = None, None
+    cloud = path not in BUILTIN_OBJECTS and os.path.isfile(path) and is_cloud_file(path)
+    if not cloud:  # a point cloud is not loaded again: its points and normals are in the file
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                obj = load_object(path, center=o["center"], torque_scale=o["torque_scale"])
+        except InputError as err:
+            if source is not None:
+                raise
+            note = f"cannot load {o['source']} ({err})"
     if obj is not None and obj.mesh is not None:
         same = obj.n_points == len(points) and np.allclose(
             obj.points, points, rtol=0, atol=1e-9 * float(np.ptp(points))
@@ -426,10 +428,10 @@ def result_object(doc: dict, source: str | None = None):
             ": regions grow over the k-nearest-neighbour graph of the result's points; "
             "pass --object MESH for the mesh's triangles"
         )
-    cloud = GraspObject.from_points(
+    own = GraspObject.from_points(
         points, o["normals"], o["center"], torque_scale=o["torque_scale"], source=o["source"]
     )
-    return cloud, note
+    return own, note
 
 
 def quality_histories(doc: dict) -> list:

@@ -146,9 +146,10 @@ def simulate(
             f"{obj.source} is a point cloud: simulation needs a mesh to collide (load the mesh)"
         )
     g = _grasps(obj, grasps)
-    scale, unit = _scale(obj, units)
-    diagonal = float(np.linalg.norm(np.ptp(obj.mesh.vertices, axis=0)))
-    radius = tip_radius * diagonal * scale
+    diagonal = float(np.linalg.norm(np.ptp(obj.mesh.vertices, axis=0)))  # object units
+    scale, unit = _scale(obj, units, diagonal)
+    diag_m = diagonal * scale
+    radius = tip_radius * diag_m
     pieces = [p * scale for p in convex_pieces(obj.mesh)]
     xml, com = _model_xml(obj, pieces, g.shape[1], mu, scale, radius, mass)
     mj = mujoco.MjModel.from_xml_string(xml)
@@ -157,7 +158,7 @@ def simulate(
     pre = surface - _clearance(pieces, surface, normals, radius)[..., None] * normals
     depth = squeeze_force / TIP_STIFFNESS
     squeezed_target = surface + depth * normals
-    disturbances = _disturbances(mass, diagonal * scale)
+    disturbances = _disturbances(mass, diag_m)
     out = []
     with waiting.bar("Simulation", len(g), progress, unit="grasp"):
         for s in range(0, len(g), CHUNK):
@@ -176,7 +177,6 @@ def simulate(
             )
             waiting.report(len(g[part]))
     shift, turn, error = (np.concatenate(x) for x in zip(*out))
-    diag_m = diagonal * scale
     held = (shift < RELATIVE_SHIFT * diag_m) & (turn < TURN_DEG)
     held_absolute = (shift < ABSOLUTE_SHIFT_M) & (turn < TURN_DEG)
     settings = {
@@ -232,14 +232,13 @@ def _grasps(obj, grasps):
     return g.astype(np.int64)
 
 
-def _scale(obj, units):
-    """(metres per object unit, a word for it)."""
+def _scale(obj, units, diagonal):
+    """(metres per object unit, a word for it); diagonal: the mesh's bounding-box diagonal."""
     if units is None:
         units = getattr(obj.mesh, "units", None)
         if units not in ("m", "mm", "meters", "millimeters"):
             units = None
     if units is None:
-        diagonal = float(np.linalg.norm(np.ptp(obj.points, axis=0)))
         units = "mm" if diagonal > 2 else "m"
         warnings.warn(
             f"{obj.source} does not say its units: its bounding-box diagonal is {diagonal:.4g}, "
@@ -259,8 +258,7 @@ def _inertia(mesh, scale, mass):
     solid = mesh if mesh.is_watertight and mesh.volume > 0 else mesh.convex_hull
     solid = solid.copy()
     solid.apply_scale(scale)
-    tensor = solid.moment_inertia * (mass / solid.volume)  # about the centre of mass
-    i = tensor
+    i = solid.moment_inertia * (mass / solid.volume)  # about the centre of mass
     return solid.center_mass, [i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]]
 
 
