@@ -1,6 +1,7 @@
 """Benchmark of jaxgrasp against plain NumPy/SciPy references (scripts/bench_reference.py).
 
-    python scripts/bench.py [--quick] [--only W1,W2,W3,W3-cold,W4,W5,W6,W7,W8] [--repeats 3]
+    python scripts/bench.py [--quick] [--only W1,W2,W3,W3-cold,W4,W4-FC,W5,W6,W7,W8]
+                            [--repeats 3]
                             [--ref-budget 60] [--w2-restarts 100] [--w2-repeats 1]
                             [--w5-restarts 100] [--json PATH]
 
@@ -22,6 +23,8 @@ that everything runs: CI uses it and asserts nothing about time):
       figure (after compilation) is the warm one.
   W4  jg.quality throughput: 100,000 random 7-finger frictionless grasps and 10,000 random
       4-finger frictional (mu 0.2, m 8) grasps on the knight, against a ConvexHull loop.
+  W4-FC  jg.quality on 2,000 force-closure grasps of the knight (Algorithm 1's bases plus their
+      completions), 4 fingers mu 0.2 m 8 and 3 fingers mu 0.5 m 8: every one needs its hull.
   W5  "knight", mu 0.5, 8 cone edges, 3 fingers, --w5-restarts (100) restarts, "first".
   W6  the YCB power drill (16,384 faces, not watertight), mu 0.5, 8 cone edges, 4 fingers,
       --w5-restarts (100) restarts, "first".
@@ -75,7 +78,7 @@ MESHES = os.path.join(HERE, "..", "data", "meshes")  # the repository's meshes (
 ORIGINAL_KNIGHT = os.path.join(MESHES, "knight", "staunton_knight_original.stl")
 CRACKER_BOX = os.path.join(MESHES, "ycb", "003_cracker_box", "textured.obj")
 POWER_DRILL = os.path.join(MESHES, "ycb", "035_power_drill", "textured.obj")
-WORKLOADS = ("W1", "W2", "W3", "W3-cold", "W4", "W5", "W6", "W7", "W8")
+WORKLOADS = ("W1", "W2", "W3", "W3-cold", "W4", "W4-FC", "W5", "W6", "W7", "W8")
 QUALITY_RTOL = 1e-9
 
 
@@ -467,27 +470,68 @@ def grasps_row(workload, phase, obj, model, count, walls, **extra):
 
 
 def w4(args):
+    import jaxgrasp as jg
+
+    obj, rng = load("knight"), np.random.default_rng(0)
+    cases = [
+        (jg.ContactModel(7), 2000 if args.quick else 100_000),
+        (jg.ContactModel(4, mu=0.2, cone_edges=8), 200 if args.quick else 10_000),
+    ]
+    cases = [(m, random_grasps(rng, obj.n_points, k, m.fingers)) for m, k in cases]
+    return quality_rows("W4", "quality", obj, cases, args)
+
+
+def fc_grasps(obj, model, count):
+    """(count, fingers) force-closure grasps: Algorithm 1's bases plus up to 20 of their
+    completions each (spread over the completion set), restart after restart (seed 0): the
+    grasps an optimiser or a user's filter actually asks the quality of."""
+    import jaxgrasp as jg
+    from jaxgrasp._src.results import completion_grasps
+
+    grasps, restarts = [], 0
+    while sum(map(len, grasps)) < count:
+        fc = jg.find_fc_grasps(obj, model, restarts=16, seed=0, first_restart=restarts)
+        restarts += 16
+        for base, completions, found in zip(fc.bases, fc.completions, fc.found):
+            if found:
+                spread = completions[:: max(1, len(completions) // 20)][:20]
+                grasps.append(completion_grasps(base, spread))
+    return np.concatenate(grasps)[:count]
+
+
+def w4_fc(args):
+    """W4-FC: jg.quality on force-closure frictional grasps, where every grasp needs its hull
+    (random grasps are mostly not FC and certified cheaply)."""
+    import jaxgrasp as jg
+
+    obj, count = load("knight"), 200 if args.quick else 2000
+    cases = [
+        (model, fc_grasps(obj, model, count))
+        for model in (jg.ContactModel(4, mu=0.2, cone_edges=8), jg.ContactModel(3, mu=0.5))
+    ]
+    return quality_rows("W4-FC", "quality (FC grasps)", obj, cases, args)
+
+
+def quality_rows(workload, phase, obj, cases, args):
+    """Rows timing jg.quality on each (model, grasps) case, then the ConvexHull loop reference
+    on the same grasps for --ref-budget seconds."""
     import bench_reference as ref
 
     import jaxgrasp as jg
 
-    obj, rng, rows = load("knight"), np.random.default_rng(0), []
-    for model, count in [
-        (jg.ContactModel(7), 2000 if args.quick else 100_000),
-        (jg.ContactModel(4, mu=0.2, cone_edges=8), 200 if args.quick else 10_000),
-    ]:
-        grasps = random_grasps(rng, obj.n_points, count, model.fingers)
+    rows = []
+    for model, grasps in cases:
         walls = []
         for _ in range(1 + max(1, args.repeats)):  # the first call compiles
             start = time.perf_counter()
             q = jg.quality(obj, model, grasps)
             walls.append(time.perf_counter() - start)
         row = grasps_row(
-            "W4",
-            "quality",
+            workload,
+            phase,
             obj,
             model,
-            count,
+            len(grasps),
             walls,
             mean_final_q=float(q.mean()),
             fc_fraction=float(np.mean(q > 0)),
@@ -813,6 +857,7 @@ def worker(args):
         "W3-scaling": w3_scaling,
         "W3-cold": w3_cold,
         "W4": w4,
+        "W4-FC": w4_fc,
         "W5": w5,
         "W6": w6,
         "W7": w7,

@@ -138,22 +138,30 @@ def test_optimize_passes_missing_rows_through(knight):
     assert opt.quality[0] > opt.initial_quality[0] > 0
 
 
+@pytest.mark.parametrize("name", ["knight", "box"])
 @pytest.mark.parametrize("strategy", ["best", "first"])
-def test_frictional_screen_changes_no_path(knight, monkeypatch, strategy):
-    """The approximate-hull screen of frictional candidates and the cutting planes from losing
-    candidates only save time: without them (every candidate within its first bound gets its
-    exact hull) the optimiser takes the same swaps to the same qualities."""
-    from jaxgrasp._src import alg2_hull
+def test_frictional_pruning_changes_no_path(request, name, monkeypatch, strategy):
+    """The cutting planes from losing candidates and the bounds over subsets of the directions
+    (the NumPy prefilter, the kernel's first pass) only save time: without them (every
+    candidate's bound over every direction, and an exact hull for every candidate within it)
+    the optimiser takes the same swaps to the same qualities. The box's mirror-image
+    candidates tie exactly, and the pruning changes which of them is tried first: "best" still
+    takes the same one (the lowest point index within TIE_RTOL); "first" orders by bound, which
+    the pruning leaves exact."""
+    from jaxgrasp._src import alg2_hull, sizes
 
-    model = jg.ContactModel(4, mu=0.2, cone_edges=8)
-    start = jg.find_fc_grasps(knight, model, restarts=3, seed=4).grasps
-    screened = jg.optimize(knight, model, start, strategy=strategy, max_iter=3)
-    monkeypatch.setattr(alg2_hull, "_screen", lambda wrenches: None)
+    obj = request.getfixturevalue(name)
+    model = jg.ContactModel(4, mu=0.2 if name == "knight" else 0.5, cone_edges=8)
+    start = jg.find_fc_grasps(obj, model, restarts=3, seed=4).grasps
+    pruned = jg.optimize(obj, model, start, strategy=strategy, max_iter=3)
     monkeypatch.setattr(alg2_hull._Cuts, "add", lambda self, equations, best_q: None)
-    exact = jg.optimize(knight, model, start, strategy=strategy, max_iter=3)
-    assert np.array_equal(screened.grasps, exact.grasps)
-    np.testing.assert_array_equal(screened.history, exact.history)
-    assert np.all(screened.iterations > 0)
+    monkeypatch.setattr(alg2_hull, "PREFILTER_DIRECTIONS", 1 << 20)
+    monkeypatch.setattr(alg2_hull, "BOUND_FIRST_PASS", 1 << 20)
+    plain = jg.optimize(obj, model, start, strategy=strategy, max_iter=3)
+    assert sizes.PREFILTER_DIRECTIONS > 0
+    assert np.array_equal(pruned.grasps, plain.grasps)
+    np.testing.assert_array_equal(pruned.history, plain.history)
+    assert np.all(pruned.iterations > 0)
 
 
 @pytest.mark.parametrize("strategy", ["best", "first"])

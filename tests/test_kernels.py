@@ -82,11 +82,17 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(knight, 
             beyond[grasp] = False
             candidates = np.flatnonzero(beyond)
             directions = alg2_hull._directions(table, grasp, facet_contacts, current)
+            full = _support_bound(table[grasp], table[candidates], facet_contacts, directions)
             for threshold in (quality, 1.3 * quality):
                 bounds = alg2_hull.candidate_bounds(
-                    table_j, table[grasp], candidates, facet_contacts, directions, threshold
+                    table_j,
+                    table[grasp],
+                    candidates,
+                    table[candidates],
+                    facet_contacts,
+                    directions,
+                    threshold,
                 )
-                full = _support_bound(table[grasp], table[candidates], facet_contacts, directions)
                 above = full > threshold
                 assert above.sum() > 10
                 np.testing.assert_allclose(bounds[above], full[above], rtol=1e-12)
@@ -132,9 +138,9 @@ def test_cut_bounds_are_the_direct_bound_over_every_direction_held():
         )
 
     cuts.add(facets(40), 0.5)
-    order = iter(rng.permutation(300 * len(facet_contacts)))
+    order = ((flat, 1.0) for flat in rng.permutation(300 * len(facet_contacts)))
     checked = 0
-    for i, (flat, cut) in enumerate(
+    for i, (flat, _, cut) in enumerate(
         alg2_hull._cut_bounds(order, len(facet_contacts), cuts, candidate_wrenches)
     ):
         if i % 37 == 5:
@@ -154,3 +160,50 @@ def test_cut_bounds_are_the_direct_bound_over_every_direction_held():
         np.testing.assert_allclose(cut(), direct, rtol=1e-13)
         checked += 1
     assert checked == 300 and len(cuts.directions) > 40 + 16
+
+
+@pytest.mark.parametrize("fingers,mu", [(4, 0.2), (3, 0.5)])
+def test_quality_hull_is_the_merged_hulls_radius(knight, fingers, mu):
+    """Qualities come from Qhull without pre-merging, checked to be supporting: on force-closure
+    grasps (bases plus completions, each needing its hull) the radius is the default merged
+    hull's and the SVD-refined reference's."""
+    from jaxgrasp._src.hull import ball_radius, quality_hull
+    from jaxgrasp._src.results import completion_grasps
+
+    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
+    table = object_wrenches(knight, model)
+    fc = jg.find_fc_grasps(knight, model, restarts=4, seed=5)
+    grasps = np.concatenate(
+        [completion_grasps(b, c[:10]) for b, c, ok in zip(fc.bases, fc.completions, fc.found) if ok]
+    )
+    assert len(grasps) >= 20
+    for g in grasps:
+        w = table[g].reshape(-1, 6)
+        q = ball_radius(quality_hull(w))
+        assert q > 0
+        np.testing.assert_allclose(q, ball_radius(hull(w)), rtol=1e-12)
+        np.testing.assert_allclose(q, ref_quality(w), rtol=1e-9)
+
+
+def test_quality_hull_falls_back_when_a_facet_is_crossed(knight, monkeypatch):
+    """An unmerged hull whose facet the points cross (here made so by hand) is not trusted: the
+    merged hull decides."""
+    from jaxgrasp._src import hull as hull_module
+
+    model = jg.ContactModel(4, mu=0.5, cone_edges=8)
+    w = object_wrenches(knight, model)[jg.find_fc_grasps(knight, model, seed=1).grasps[0]]
+    w = w.reshape(-1, 6)
+    real = hull_module.ConvexHull
+
+    def crossed(points, qhull_options=None):
+        h = real(points, qhull_options=qhull_options)
+        if qhull_options == "Q0":
+            h.equations = h.equations.copy()
+            nearest = np.argmax(h.equations[:, -1])  # its nearest facet moves inward by 0.01:
+            h.equations[nearest, -1] += 0.01  # a smaller radius, if it were believed
+        return h
+
+    monkeypatch.setattr(hull_module, "ConvexHull", crossed)
+    q = hull_module.ball_radius(hull_module.quality_hull(w))
+    np.testing.assert_allclose(q, ref_quality(w), rtol=1e-9)
+    assert q == hull_module.ball_radius(hull(w))

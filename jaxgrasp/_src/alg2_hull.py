@@ -6,8 +6,11 @@ supporting hyperplane, so Q(W) <= h_W(u) = max_{w in W} u·w for any unit u. Wit
 support on about 900 directions computed in a jitted kernel, a candidate's bound is
 min_u max(h_rest_j(u), h_c(u)). Candidates are tried in order of their bound, and Qhull runs only
 while a bound can still beat the best exact quality found. The facets of each losing candidate
-near the origin tighten the bounds of the next ones (cutting planes), and an unmerged Qhull run
-screens a candidate before its exact hull; neither changes which swap is taken.
+near the origin tighten the bounds of the next ones (cutting planes); that changes no swap taken.
+
+Three fingers are special: the two contacts left when one is replaced span only a hyperplane H0
+of wrench space, where their support is 0 along both normals ±u0, so a candidate must straddle
+H0 to give force closure at all. Those two directions join the bound's.
 """
 
 from __future__ import annotations
@@ -19,16 +22,32 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxgrasp._src import compilation
-from jaxgrasp._src.hull import ball_radius, closest_facet, estimate_hull, hull
+from jaxgrasp._src.hull import ball_radius, closest_facet, estimate_hull, quality_hull
 from jaxgrasp._src.sizes import (
     BOUND_BLOCK,
     BOUND_CALL,
+    BOUND_CALLS,
     BOUND_FIRST_PASS,
     CUT_BLOCK,
     CUTS_PER_HULL,
+    PREFILTER_DIRECTIONS,
     bucket,
 )
-from jaxgrasp._src.tolerances import CLASSIFY_TOL, IMPROVE_RTOL, SCREEN_RTOL
+from jaxgrasp._src.tolerances import CLASSIFY_TOL, CUT_RTOL, IMPROVE_RTOL, RANK_RTOL, TIE_RTOL
+
+
+def _rest_directions(wrenches):
+    """Bound directions from the wrenches of a grasp without one contact: the normals of their
+    unmerged hull, or, when they span only a hyperplane H0 (two frictional contacts), H0's two
+    unit normals ±u0: the rest has support 0 there, so a candidate's quality is at most
+    min(h_c(u0), h_c(-u0)), and it must straddle H0 to give force closure at all."""
+    _, s, vt = np.linalg.svd(wrenches, full_matrices=False)
+    if s[-1] > RANK_RTOL * s[0]:
+        rest = estimate_hull(wrenches)
+        return None if rest is None else rest.equations[:, :6]
+    if s[-2] > RANK_RTOL * s[0]:
+        return np.stack([vt[-1], -vt[-1]])
+    return None
 
 
 def _directions(table, grasp, facet_contacts, current_hull, cache=None):
@@ -44,8 +63,7 @@ def _directions(table, grasp, facet_contacts, current_hull, cache=None):
         if cache is not None and key in cache:
             rest = cache[key]
         else:
-            rest = estimate_hull(np.delete(table[grasp], j, axis=0).reshape(-1, 6))
-            rest = None if rest is None else rest.equations[:, :6]
+            rest = _rest_directions(np.delete(table[grasp], j, axis=0).reshape(-1, 6))
         fresh[key] = rest
         if rest is not None:
             normals.append(rest)
@@ -71,60 +89,74 @@ def _bounds_kernel(table, candidates, directions, rest):
     """Upper bounds on candidate qualities, min_u max(rest_j(u), h_c(u)).
 
     Args:
-      table: (N, m, 6) wrenches; candidates: (BOUND_CALL,) point indices.
+      table: (N, m, 6) wrenches; candidates: (C,) point indices, C one of the call sizes.
       directions: (U, 6) unit directions; rest: (J, U) support of the grasp without contact j.
     Returns:
-      (BOUND_CALL, J) bounds. Blocks of candidates keep the (C, m, U) products out of memory
+      (C, J) bounds. Blocks of candidates keep the (C, m, U) products out of memory
       (for thousands of candidates and directions they would take a large share of memory).
     """
+    block = min(BOUND_BLOCK, candidates.shape[0])
 
-    def block(idx):
+    def one(idx):
         support = jnp.max(jnp.einsum("cmk,uk->cmu", table[idx], directions), axis=1)  # (B, U)
         return jnp.min(jnp.maximum(rest[None, :, :], support[:, None, :]), axis=-1)  # (B, J)
 
-    return jax.lax.map(block, candidates.reshape(-1, BOUND_BLOCK)).reshape(-1, rest.shape[0])
+    return jax.lax.map(one, candidates.reshape(-1, block)).reshape(-1, rest.shape[0])
 
 
 def _kernel_bounds(table_j, candidates, directions, rest, fingers):
     """_bounds_kernel over any number of candidates and directions, (C, J) as NumPy.
 
     Padding by repetition changes no min or max, and keeps the compiled shapes few: U to a
-    power of two, J to the number of fingers, the candidates to whole calls."""
+    power of two, J to the number of fingers, the candidates to whole calls (of a few sizes, so
+    that the short lists of rows left by the cheaper passes are not padded to a long call)."""
     n_rest, u = len(rest), bucket(max(len(directions), 128))
     padded = jnp.asarray(np.resize(directions, (u, 6)))
     rest = jnp.asarray(np.resize(np.resize(rest.T, (u, n_rest)).T, (fingers, u)))
-    c = -(-len(candidates) // BOUND_CALL) * BOUND_CALL
-    calls = np.resize(candidates, c).reshape(-1, BOUND_CALL)
+    call = next(size for size in BOUND_CALLS if size >= len(candidates) or size == BOUND_CALL)
+    c = -(-len(candidates) // call) * call
+    calls = np.resize(candidates, c).reshape(-1, call)
     out = [
         compilation.run(_bounds_kernel, table_j, jnp.asarray(idx), padded, rest) for idx in calls
     ]
     return np.concatenate([np.asarray(o) for o in out])[: len(candidates), :n_rest]
 
 
-def candidate_bounds(table_j, own, candidates, facet_contacts, directions, threshold):
+def candidate_bounds(
+    table_j, own, candidates, candidate_wrenches, facet_contacts, directions, threshold
+):
     """Upper bounds on candidate qualities, exact wherever they exceed `threshold`.
 
     Args:
       table_j: (N, m, 6) wrenches, a JAX array; own: (n, m, 6) the grasp's wrenches;
-      candidates: (C,) point indices; facet_contacts: (J,) positions in the grasp that may be
-      replaced; directions: (U, 6) unit; threshold: the quality a candidate must beat.
+      candidates: (C,) point indices, candidate_wrenches (C, m, 6) theirs; facet_contacts:
+      (J,) positions in the grasp that may be replaced; directions: (U, 6) unit; threshold:
+      the quality a candidate must beat.
     Returns:
       (C, J) bound on the quality of the grasp with contact facet_contacts[j] replaced by
       candidates[c]: min over all directions where that is above threshold, else some value
-      below threshold (such a candidate can never win, and the caller never looks at it).
+      at or below threshold (such a candidate can never win, and the caller never looks at it).
+
+    Any subset of the directions gives an upper bound too, so two cheap passes over the nearest
+    directions (least min_j rest_j(u), where a candidate must reach furthest) put most
+    candidates at or below threshold first: PREFILTER_DIRECTIONS of them in NumPy for every
+    candidate, then BOUND_FIRST_PASS in the kernel for the rows left; the few rows still above
+    threshold are redone over all directions, exactly.
     """
     rest = _rest_support(own, directions, facet_contacts)
-    # Any subset of the directions gives an upper bound too: a first pass over the nearest
-    # BOUND_FIRST_PASS (least min_j rest_j(u)) puts most candidates below threshold, where they can
-    # never win and their bounds are never looked at; the few rows left at or above threshold
-    # are redone over all directions, exactly.
-    if len(directions) <= BOUND_FIRST_PASS:
-        return _kernel_bounds(table_j, candidates, directions, rest, len(own))
-    near = np.argsort(np.min(rest, axis=0), kind="stable")[:BOUND_FIRST_PASS]
-    bounds = _kernel_bounds(table_j, candidates, directions[near], rest[:, near], len(own))
-    redo = np.flatnonzero(np.max(bounds, axis=1) >= threshold)
-    if len(redo):
-        bounds[redo] = _kernel_bounds(table_j, candidates[redo], directions, rest, len(own))
+    nearest = np.argsort(np.min(rest, axis=0), kind="stable")
+    # each replaceable contact's own nearest directions, so that every column is constrained
+    few = np.unique(np.argsort(rest, axis=1, kind="stable")[:, :PREFILTER_DIRECTIONS])
+    support = np.max(candidate_wrenches @ directions[few].T, axis=1)  # (C, K)
+    bounds = np.min(np.maximum(rest[None, :, few], support[:, None, :]), axis=-1)  # (C, J)
+    for near in (nearest[:BOUND_FIRST_PASS], nearest):
+        rows = np.flatnonzero(np.max(bounds, axis=1) > threshold)
+        if len(rows):
+            bounds[rows] = _kernel_bounds(
+                table_j, candidates[rows], directions[near], rest[:, near], len(own)
+            )
+        if len(near) == len(directions):
+            break
     return bounds
 
 
@@ -167,19 +199,23 @@ class _Cuts:
 
 
 def _cut_bounds(order, n_cols, cuts, candidate_wrenches):
-    """Yields (flat index, cut()) in `order`: cut() is the candidate's cut bound over every
-    direction `cuts` holds when it is called. The bounds are computed for CUT_BLOCK candidates
-    at a time, and brought up to date with the directions added since, only for the candidates
-    not yet yielded."""
+    """Yields (flat index, bound, cut()) for the (flat index, bound) pairs of `order`: cut() is
+    the candidate's cut bound over every direction `cuts` holds when it is called. The bounds
+    are computed for a block of candidates at a time (8 first, as the loop often stops there,
+    doubling to CUT_BLOCK), and brought up to date with the directions added since, only for
+    the candidates not yet yielded."""
+    size = 8
     while True:
-        block = np.fromiter(itertools.islice(order, CUT_BLOCK), dtype=np.int64)
-        if len(block) == 0:
+        pairs = list(itertools.islice(order, size))
+        if not pairs:
             return
+        size = min(2 * size, CUT_BLOCK)
+        block = np.array([flat for flat, _ in pairs], dtype=np.int64)
         c, cols = np.divmod(block, n_cols)
         wrenches = candidate_wrenches[c]
         values = cuts.bounds(wrenches, cols)
         seen = len(cuts.directions)
-        for i in range(len(block)):
+        for i, (flat, bound) in enumerate(pairs):
 
             def cut(i=i):
                 nonlocal seen
@@ -188,7 +224,7 @@ def _cut_bounds(order, n_cols, cuts, candidate_wrenches):
                     seen = len(cuts.directions)
                 return values[i]
 
-            yield block[i], cut
+            yield flat, bound, cut
 
 
 def _descending(bounds):
@@ -203,18 +239,14 @@ def _descending(bounds):
         yield from idx[np.argsort(-flat[idx], kind="stable")]
 
 
-def _screen(wrenches):
-    """The cheap hull that screens a candidate before its exact one (tests turn it off)."""
-    return estimate_hull(wrenches)
-
-
 def hull_optimize(table, grasp, first, max_iter, table_j=None):
     """One restart of Algorithm 2 with exact hulls.
 
     Args:
       table: (N, m, 6) primitive wrenches of every point.
       grasp: (n,) initial contacts.
-      first: accept the first improving candidate (in bound order) instead of the best.
+      first: accept the first improving candidate (in bound order) instead of the best (ties
+        within TIE_RTOL to the lowest point index, then slot).
       max_iter: most swaps.
       table_j: the same table as a JAX array, when the caller holds one.
     Returns:
@@ -223,7 +255,7 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
     edges = table.shape[1]
     table_j = jnp.asarray(table) if table_j is None else table_j
     grasp = np.array(grasp)
-    current = hull(table[grasp].reshape(-1, 6))
+    current = quality_hull(table[grasp].reshape(-1, 6))
     quality = ball_radius(current)
     history, rest_hulls = [quality], {}
     while quality > 0 and len(history) <= max_iter:
@@ -236,36 +268,37 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
         directions = _directions(table, grasp, facet_contacts, current, rest_hulls)
         own, candidate_wrenches = table[grasp], table[candidates]
         threshold = quality * (1 + IMPROVE_RTOL)
-        bounds = candidate_bounds(table_j, own, candidates, facet_contacts, directions, threshold)
-        best_q, best, best_hull = threshold, None, None
+        bounds = candidate_bounds(
+            table_j, own, candidates, candidate_wrenches, facet_contacts, directions, threshold
+        )
+        order = ((flat, bounds.flat[flat]) for flat in _descending(bounds))
+        best_q, tied = threshold, []  # tied: (point, slot, q, grasp, hull) near best_q
         cuts = _Cuts(own, facet_contacts)
-        for flat, cut in _cut_bounds(
-            _descending(bounds), len(facet_contacts), cuts, candidate_wrenches
-        ):
+        for flat, bound, cut in _cut_bounds(order, len(facet_contacts), cuts, candidate_wrenches):
             c, col = divmod(int(flat), len(facet_contacts))
-            if bounds[c, col] <= best_q:
-                break  # no remaining bound can win
-            if cut() <= best_q * (1 - SCREEN_RTOL):
+            if (bound < best_q * (1 - 2 * TIE_RTOL)) if tied else (bound <= best_q):
+                break  # no remaining bound can win, or tie
+            if cut() <= best_q * (1 - CUT_RTOL):
                 continue  # a facet of an earlier candidate rules it out
             trial = grasp.copy()
             trial[facet_contacts[col]] = candidates[c]
-            wrenches = table[trial].reshape(-1, 6)
-            estimate = _screen(wrenches)  # most candidates lose: screen first
-            if estimate is not None and -np.max(estimate.equations[:, -1]) <= best_q * (
-                1 - SCREEN_RTOL
-            ):
-                cuts.add(estimate.equations, best_q)
-                continue
-            exact = hull(wrenches)
+            exact = quality_hull(table[trial].reshape(-1, 6))
             q = ball_radius(exact)
-            if q > best_q:
-                best_q, best, best_hull = q, trial, exact
+            if q > best_q or (tied and q >= best_q * (1 - 2 * TIE_RTOL)):
+                best_q = max(best_q, q)
+                band = best_q * (1 - 2 * TIE_RTOL)
+                tied = [t for t in tied if t[2] >= band]
+                tied.append((int(candidates[c]), int(facet_contacts[col]), q, trial, exact))
                 if first:
                     break
             if exact is not None:
                 cuts.add(exact.equations, best_q)
-        if best is None:
+        if not tied:
             break
-        grasp, quality, current = best, best_q, best_hull  # the next iteration's hull
+        # "best": the lowest point (then slot) among the swaps within TIE_RTOL of the best, the
+        # rule of the seven-finger kernel, so that the order candidates are tried in (bounds,
+        # rounding) never decides between equally good swaps, such as a symmetric object's
+        # mirror images. "first": the one improving swap found.
+        _, _, quality, grasp, current = min(tied, key=lambda t: t[:2])
         history.append(quality)
     return grasp, np.array(history)

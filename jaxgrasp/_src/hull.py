@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from jaxgrasp._src.tolerances import FC_TOL, ORIGIN_FACET_TOL, RANK_RTOL
+from jaxgrasp._src.tolerances import FC_TOL, ORIGIN_FACET_TOL, RANK_RTOL, SUPPORT_TOL
 
 
 def rank(vectors) -> int:
@@ -41,6 +41,26 @@ def hull(points):
     return None
 
 
+def quality_hull(points):
+    """The hull that grasp qualities come from: Qhull without pre-merging ("Q0", about 3.5x
+    faster in 6-D than the default's exact merges), kept only when every facet is a supporting
+    hyperplane of the points (no point more than SUPPORT_TOL outside). Any supporting hyperplane
+    is at least the largest-ball radius away, and the facets close up around the points, so
+    their nearest is the radius to rounding; otherwise (a precision error, or a facet the
+    points cross) the merged hull decides. None when the points are not full-dimensional."""
+    points = np.asarray(points, dtype=np.float64)
+    if rank(points - points.mean(axis=0)) < points.shape[1]:
+        return None
+    try:
+        h = ConvexHull(points, qhull_options="Q0")
+    except QhullError:
+        return hull(points)
+    eq = h.equations
+    if np.max(points @ eq[:, :-1].T + eq[:, -1]) <= SUPPORT_TOL:
+        return h
+    return hull(points)
+
+
 def largest_ball(wrenches) -> float:
     """Largest-ball quality of CH(wrenches): distance from the origin to the nearest facet.
 
@@ -49,7 +69,7 @@ def largest_ball(wrenches) -> float:
     Returns:
       The radius, or 0.0 when the origin is not strictly inside the hull.
     """
-    return ball_radius(hull(np.asarray(wrenches, dtype=np.float64)))
+    return ball_radius(quality_hull(wrenches))
 
 
 def ball_radius(h) -> float:
@@ -63,8 +83,8 @@ def ball_radius(h) -> float:
 def estimate_hull(wrenches):
     """A Qhull run without pre-merging ("Q0"), cheaper than hull, or None if it fails.
 
-    Its largest ball is not exact (tolerances.SCREEN_RTOL says how close it was measured to be),
-    so it only screens out candidates far below a threshold.
+    Unchecked, so it only gives directions (any unit vector bounds a quality from above); the
+    qualities come from quality_hull, which checks the same run.
     """
     try:
         return ConvexHull(np.asarray(wrenches, dtype=np.float64), qhull_options="Q0")

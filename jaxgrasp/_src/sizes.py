@@ -29,11 +29,15 @@ SUPPORT_BLOCK = 1 << 16
 MASK_BUDGET = 1 << 26
 
 # Frictional Algorithm 2 bounds: candidates per step of the kernel (its (block, edges, directions)
-# products stay small), candidates per call (one compiled shape), and the directions of the first,
-# cheap pass over all candidates.
+# products stay small), candidates per call (a few compiled shapes, so that a short list of rows
+# is not padded to a long call), the directions of the kernel's first, cheap pass, and those of
+# the NumPy prefilter before it (for three fingers these are the ±u0 of the rests' hyperplanes,
+# which most candidates do not straddle).
 BOUND_BLOCK = 128
-BOUND_CALL = 512
+BOUND_CALLS = (32, 128, 512)
+BOUND_CALL = BOUND_CALLS[-1]
 BOUND_FIRST_PASS = 256
+PREFILTER_DIRECTIONS = 4
 
 # Frictional Algorithm 2, cutting planes: candidates whose cut bounds are computed in one product,
 # and the facets (nearest the origin) that each losing candidate's hull adds as directions.

@@ -19,14 +19,19 @@ ORIGIN_FACET_TOL = 1e-10
 # rounding can never make it cycle between equal grasps.
 IMPROVE_RTOL = 1e-12
 
-# Algorithm 2's "best" treats swaps within this relative amount of the best one as tied, and
-# takes the lowest point index among them. Below IMPROVE_RTOL, so a tied swap still improves.
+# Algorithm 2's "best" treats swaps within twice this relative amount of the best one as tied,
+# and takes the lowest point index among them (frictional: then the lowest slot). Below
+# IMPROVE_RTOL, so a tied swap still improves.
 TIE_RTOL = 1e-13
 
-# A frictional Algorithm 2 candidate whose approximate (unmerged Qhull) quality is below the
-# quality to beat by more than this relative amount gets no exact hull. The approximation was
-# within 1e-11 of the exact value on every one of 26,000 candidates measured.
-SCREEN_RTOL = 1e-8
+# A frictional Algorithm 2 candidate whose cut bound (the support of its wrenches along facet
+# normals of earlier candidates' hulls) is below the quality to beat by more than this relative
+# amount gets no hull: far outside rounding, and far above TIE_RTOL, so no tie is cut.
+CUT_RTOL = 1e-8
+
+# A facet of an unmerged Qhull hull is a supporting hyperplane when no point lies further than
+# this outside it (Qhull's own merged hulls measure about 1e-15 here).
+SUPPORT_TOL = 1e-12
 
 # Singular values below this (relative to the largest) mean a wrench set does not span R^6.
 RANK_RTOL = 1e-10
