@@ -49,11 +49,9 @@ def quality_hull(points):
     their nearest is the radius to rounding; otherwise (a precision error, or a facet the
     points cross) the merged hull decides. None when the points are not full-dimensional."""
     points = np.asarray(points, dtype=np.float64)
-    if rank(points - points.mean(axis=0)) < points.shape[1]:
-        return None
     try:
         h = ConvexHull(points, qhull_options="Q0")
-    except QhullError:
+    except (QhullError, ValueError):  # flat input among others: hull() says None
         return hull(points)
     eq = h.equations
     if np.max(points @ eq[:, :-1].T + eq[:, -1]) <= SUPPORT_TOL:
