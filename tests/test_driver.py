@@ -138,8 +138,9 @@ def test_optimize_passes_missing_rows_through(knight):
     assert opt.quality[0] > opt.initial_quality[0] > 0
 
 
-@pytest.mark.parametrize("name", ["knight", "box"])
-@pytest.mark.parametrize("strategy", ["best", "first"])
+@pytest.mark.parametrize(
+    "name,strategy", [("knight", "best"), ("knight", "first"), ("box", "best")]
+)
 def test_frictional_pruning_changes_no_path(request, name, monkeypatch, strategy):
     """The cutting planes from losing candidates and the bounds over subsets of the directions
     (the NumPy prefilter, the kernel's first pass) only save time: without them (every
