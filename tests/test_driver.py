@@ -139,11 +139,13 @@ def test_optimize_passes_missing_rows_through(knight):
 
 
 @pytest.mark.parametrize(
-    "name,strategy", [("knight", "best"), ("knight", "first"), ("box", "best")]
+    "name,fingers,mu,strategy",
+    [("knight", 4, 0.2, "best"), ("knight", 4, 0.2, "first"), ("knight", 3, 0.5, "first")]
+    + [("box", 4, 0.5, "best")],
 )
-def test_frictional_pruning_changes_no_path(request, name, monkeypatch, strategy):
+def test_frictional_pruning_changes_no_path(request, name, fingers, mu, monkeypatch, strategy):
     """The cutting planes from losing candidates and the bounds over subsets of the directions
-    (the NumPy prefilter, the kernel's first pass) only save time: without them (every
+    (the three-finger NumPy prefilter, the kernel's first pass) only save time: without them (every
     candidate's bound over every direction, and an exact hull for every candidate within it)
     the optimiser takes the same swaps to the same qualities. The box's mirror-image
     candidates tie exactly, and the pruning changes which of them is tried first: "best" still
@@ -152,7 +154,7 @@ def test_frictional_pruning_changes_no_path(request, name, monkeypatch, strategy
     from jaxgrasp._src import alg2_hull, sizes
 
     obj = request.getfixturevalue(name)
-    model = jg.ContactModel(4, mu=0.2 if name == "knight" else 0.5, cone_edges=8)
+    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
     start = jg.find_fc_grasps(obj, model, restarts=3, seed=4).grasps
     pruned = jg.optimize(obj, model, start, strategy=strategy, max_iter=3)
     monkeypatch.setattr(alg2_hull._Cuts, "add", lambda self, equations, best_q: None)

@@ -138,17 +138,20 @@ def candidate_bounds(
       at or below threshold (such a candidate can never win, and the caller never looks at it).
 
     Any subset of the directions gives an upper bound too, so two cheap passes over the nearest
-    directions (least min_j rest_j(u), where a candidate must reach furthest) put most
-    candidates at or below threshold first: PREFILTER_DIRECTIONS of them in NumPy for every
-    candidate, then BOUND_FIRST_PASS in the kernel for the rows left; the few rows still above
-    threshold are redone over all directions, exactly.
+    directions (least rest_j(u), where a candidate must reach furthest) put most candidates at
+    or below threshold first: with three fingers, each column's PREFILTER_DIRECTIONS nearest (the
+    rests' ±u0 among them) in NumPy for every candidate; then BOUND_FIRST_PASS in the kernel for
+    the rows left; the few rows still above threshold are redone over all directions, exactly.
+    (With four fingers the prefilter kept 95% of the knight's candidates, and cost W6 5%.)
     """
     rest = _rest_support(own, directions, facet_contacts)
     nearest = np.argsort(np.min(rest, axis=0), kind="stable")
-    # each replaceable contact's own nearest directions, so that every column is constrained
-    few = np.unique(np.argsort(rest, axis=1, kind="stable")[:, :PREFILTER_DIRECTIONS])
-    support = np.max(candidate_wrenches @ directions[few].T, axis=1)  # (C, K)
-    bounds = np.min(np.maximum(rest[None, :, few], support[:, None, :]), axis=-1)  # (C, J)
+    bounds = np.full((len(candidates), len(facet_contacts)), np.inf)
+    if len(own) == 3:  # the rests are two contacts, with support 0 along their ±u0
+        # each replaceable contact's own nearest directions, so that every column is constrained
+        few = np.unique(np.argsort(rest, axis=1, kind="stable")[:, :PREFILTER_DIRECTIONS])
+        support = np.max(candidate_wrenches @ directions[few].T, axis=1)  # (C, K)
+        bounds = np.min(np.maximum(rest[None, :, few], support[:, None, :]), axis=-1)
     for near in (nearest[:BOUND_FIRST_PASS], nearest):
         rows = np.flatnonzero(np.max(bounds, axis=1) > threshold)
         if len(rows):
