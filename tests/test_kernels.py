@@ -207,3 +207,16 @@ def test_quality_hull_falls_back_when_a_facet_is_crossed(knight, monkeypatch):
     q = hull_module.ball_radius(hull_module.quality_hull(w))
     np.testing.assert_allclose(q, ref_quality(w), rtol=1e-9)
     assert q == hull_module.ball_radius(hull(w))
+
+
+def test_quality_hull_of_a_nearly_flat_set_is_none():
+    """As the merged hull: wrenches within rounding of a hyperplane are not full-dimensional
+    (quality 0), even where the unmerged run would build a sliver hull around the origin."""
+    from jaxgrasp._src.hull import largest_ball, quality_hull
+
+    rng = np.random.default_rng(7)
+    w = rng.normal(size=(32, 6))
+    w[:, 5] = 1e-11 * rng.normal(size=32)  # Qhull builds a sliver hull of radius 1.3e-11 here
+    w -= w.mean(axis=0)  # the origin inside, in the flat five dimensions
+    assert hull(w) is None
+    assert quality_hull(w) is None and largest_ball(w) == 0.0

@@ -248,8 +248,8 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
     Args:
       table: (N, m, 6) primitive wrenches of every point.
       grasp: (n,) initial contacts.
-      first: accept the first improving candidate (in bound order) instead of the best (ties
-        within TIE_RTOL to the lowest point index, then slot).
+      first: accept the first improving candidate (in bound order); otherwise the best, ties
+        (within 2 TIE_RTOL) to the lowest point index, then slot.
       max_iter: most swaps.
       table_j: the same table as a JAX array, when the caller holds one.
     Returns:

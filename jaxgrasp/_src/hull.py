@@ -54,9 +54,14 @@ def quality_hull(points):
     except (QhullError, ValueError):  # flat input among others: hull() says None
         return hull(points)
     eq = h.equations
-    if np.max(points @ eq[:, :-1].T + eq[:, -1]) <= SUPPORT_TOL:
-        return h
-    return hull(points)
+    if np.max(points @ eq[:, :-1].T + eq[:, -1]) > SUPPORT_TOL:
+        return hull(points)
+    # hull()'s rank test, only where it can matter: points that fail it lie within 2e-9 of a
+    # hyperplane (their smallest singular value is under RANK_RTOL of the largest, itself under
+    # 16 for wrench sets), so their radius is below 1e-8 whenever the origin is inside.
+    if -np.max(eq[:, -1]) < 1e-8 and rank(points - points.mean(axis=0)) < points.shape[1]:
+        return None
+    return h
 
 
 def largest_ball(wrenches) -> float:
