@@ -307,10 +307,10 @@ def classify_against_cone(table, base, mode, table_j=None):
     return c1, c2_any if mode == "any" else c2_all
 
 
-def _cone_search(table, normal_wrenches, key, size, mode, max_iter):
-    """One restart of the general case on the host: Qhull per iteration, JAX classification."""
+def _cone_search(table, table_j, normal_wrenches, key, size, mode, max_iter):
+    """One restart of the general case on the host: Qhull per iteration, JAX classification.
+    table_j: the table as a JAX array, one copy shared by every restart."""
     n_points = table.shape[0]
-    table_j = jnp.asarray(table)
     step_key = _split(key)[1]
     base = np.asarray(compilation.run(_initial_jit, key, static=(n_points, size)))
     explored = np.zeros(n_points, bool)
@@ -477,10 +477,10 @@ def _simplex_restarts(table, keys, max_iter):
 
 def _cone_restarts(table, keys, size, mode, max_iter):
     """Every other model: one host loop per restart (Qhull per iteration), on every core."""
-    normal_wrenches = jnp.asarray(table.mean(axis=1))
+    normal_wrenches, table_j = jnp.asarray(table.mean(axis=1)), jnp.asarray(table)
 
     def one(key):
-        run = _cone_search(table, normal_wrenches, key, size, mode, max_iter)
+        run = _cone_search(table, table_j, normal_wrenches, key, size, mode, max_iter)
         progress.report(1)
         return run
 
