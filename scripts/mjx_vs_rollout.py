@@ -55,39 +55,42 @@ engines = [e.strip() for e in args.engines.split(",") if e.strip()]
 
 
 def dump(folder):
-    """jg.simulate's model of the knight (4 fingers mu 0.5) and the tip targets of 32 grasps."""
+    """jg.simulate's scene of the knight (4 fingers mu 0.5, its defaults otherwise) for the
+    final grasps of 32 restarts: the model and the tip targets."""
+    import inspect
+
     import numpy as np
 
     import jaxgrasp as jg
     from jaxgrasp._src import simulate as sim
-    from jaxgrasp._src.decompose import convex_pieces
 
     obj, model = jg.load_object("knight"), jg.ContactModel(4, mu=0.5)
     grasps = jg.synthesize(obj, model, restarts=32, seed=0, strategy="first").opt.grasps
-    diagonal = float(np.linalg.norm(np.ptp(obj.mesh.vertices, axis=0)))
-    scale, _ = sim._scale(obj, "mm", diagonal)
-    radius = 0.02 * diagonal * scale
-    pieces = [p * scale for p in convex_pieces(obj.mesh)]
-    xml, com = sim._model_xml(obj, pieces, 4, 0.5, scale, radius, 0.1)
-    points, normals = obj.points[grasps] * scale, obj.normals[grasps]
-    surface = points - radius * normals
-    pre = surface - sim._clearance(pieces, surface, normals, radius)[..., None] * normals
-    squeezed = surface + sim.SQUEEZE_FORCE_N / sim.TIP_STIFFNESS * normals
+    default = {k: p.default for k, p in inspect.signature(sim.simulate).parameters.items()}
+    scene = sim.scene_of(
+        obj,
+        grasps,
+        model.mu,
+        "mm",
+        default["mass"],
+        default["tip_radius"],
+        default["squeeze_force"],
+    )
     os.makedirs(folder, exist_ok=True)
     np.savez(
         os.path.join(folder, "inputs.npz"),
-        pre=pre,
-        surface=surface,
-        squeezed=squeezed,
-        com=com,
-        disturbances=sim._disturbances(0.1, diagonal * scale),
+        pre=scene.pre,
+        surface=scene.surface,
+        squeezed=scene.squeezed,
+        com=scene.com,
+        disturbances=scene.disturbances,
         stage_s=np.array(sim.STAGE_S),
         timestep=sim.TIMESTEP_S,
         disturbance_s=sim.DISTURBANCE_S,
     )
     with open(os.path.join(folder, "model.xml"), "w") as f:
-        f.write(xml)
-    print(f"wrote {folder}/model.xml ({len(pieces)} convex pieces) and inputs.npz")
+        f.write(scene.xml)
+    print(f"wrote {folder}/model.xml ({len(scene.pieces)} convex pieces) and inputs.npz")
 
 
 if args.dump:

@@ -25,6 +25,7 @@ of every grasp in one batch, then the twelve disturbances of every grasp from it
 from __future__ import annotations
 
 import dataclasses
+import typing
 import warnings
 
 import numpy as np
@@ -146,19 +147,9 @@ def simulate(
             f"{obj.source} is a point cloud: simulation needs a mesh to collide (load the mesh)"
         )
     g = _grasps(obj, grasps)
-    diagonal = float(np.linalg.norm(np.ptp(obj.mesh.vertices, axis=0)))  # object units
-    scale, unit = _scale(obj, units, diagonal)
-    diag_m = diagonal * scale
-    radius = tip_radius * diag_m
-    pieces = [p * scale for p in convex_pieces(obj.mesh)]
-    xml, com = _model_xml(obj, pieces, g.shape[1], mu, scale, radius, mass)
-    mj = mujoco.MjModel.from_xml_string(xml)
-    points, normals = obj.points[g] * scale, obj.normals[g]  # (R, k, 3)
-    surface = points - radius * normals
-    pre = surface - _clearance(pieces, surface, normals, radius)[..., None] * normals
-    depth = squeeze_force / TIP_STIFFNESS
-    squeezed_target = surface + depth * normals
-    disturbances = _disturbances(mass, diag_m)
+    scene = scene_of(obj, g, mu, units, mass, tip_radius, squeeze_force)
+    scale, diag_m = scene.scale, scene.diag_m
+    mj = mujoco.MjModel.from_xml_string(scene.xml)
     out = []
     with waiting.bar("Simulation", len(g), progress, unit="grasp"):
         for s in range(0, len(g), CHUNK):
@@ -167,12 +158,12 @@ def simulate(
                 _run_chunk(
                     mujoco,
                     mj,
-                    pre[part],
-                    surface[part],
-                    squeezed_target[part],
-                    points[part],
-                    com,
-                    disturbances,
+                    scene.pre[part],
+                    scene.surface[part],
+                    scene.squeezed[part],
+                    scene.points[part],
+                    scene.com,
+                    scene.disturbances,
                 )
             )
             waiting.report(len(g[part]))
@@ -181,7 +172,7 @@ def simulate(
     held_absolute = (shift < ABSOLUTE_SHIFT_M) & (turn < TURN_DEG)
     settings = {
         "engine": f"MuJoCo {mujoco.__version__}",
-        "units": unit,
+        "units": scene.unit,
         "scale_to_m": scale,
         "mu_sim": mu,
         "condim": 3 if mu > 0 else 1,
@@ -189,7 +180,7 @@ def simulate(
         "integrator": "implicitfast",
         "timestep_s": TIMESTEP_S,
         "mass_kg": mass,
-        "tip_radius_m": radius,
+        "tip_radius_m": scene.radius,
         "squeeze_force_n": squeeze_force,
         "stages_s": list(STAGE_S),
         "disturbance_s": DISTURBANCE_S,
@@ -199,11 +190,48 @@ def simulate(
         held.all(axis=1),
         held,
         held_absolute,
-        disturbances,
+        scene.disturbances,
         shift / scale,
         turn,
         error / scale,
         settings,
+    )
+
+
+class Scene(typing.NamedTuple):
+    """What simulate() builds before it steps: the MJCF model, and each grasp's tip targets
+    (R, k, 3) in metres: pre-grasp, on the surface, squeezed; also used by
+    scripts/mjx_vs_rollout.py, so that another engine runs the very same protocol."""
+
+    xml: str
+    com: np.ndarray
+    scale: float
+    unit: str
+    diag_m: float
+    radius: float
+    pieces: list
+    points: np.ndarray
+    pre: np.ndarray
+    surface: np.ndarray
+    squeezed: np.ndarray
+    disturbances: np.ndarray
+
+
+def scene_of(obj, g, mu, units, mass, tip_radius, squeeze_force) -> Scene:
+    """The Scene of validated (R, k) grasps g (see simulate for the arguments)."""
+    diagonal = float(np.linalg.norm(np.ptp(obj.mesh.vertices, axis=0)))  # object units
+    scale, unit = _scale(obj, units, diagonal)
+    diag_m = diagonal * scale
+    radius = tip_radius * diag_m
+    pieces = [p * scale for p in convex_pieces(obj.mesh)]
+    xml, com = _model_xml(obj, pieces, g.shape[1], mu, scale, radius, mass)
+    points, normals = obj.points[g] * scale, obj.normals[g]  # (R, k, 3)
+    surface = points - radius * normals
+    pre = surface - _clearance(pieces, surface, normals, radius)[..., None] * normals
+    squeezed = surface + squeeze_force / TIP_STIFFNESS * normals
+    disturbances = _disturbances(mass, diag_m)
+    return Scene(
+        xml, com, scale, unit, diag_m, radius, pieces, points, pre, surface, squeezed, disturbances
     )
 
 
