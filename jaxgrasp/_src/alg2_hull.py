@@ -26,7 +26,6 @@ from jaxgrasp._src.hull import ball_radius, closest_facet, estimate_hull, qualit
 from jaxgrasp._src.sizes import (
     BOUND_BLOCK,
     BOUND_CALL,
-    BOUND_CALLS,
     BOUND_FIRST_PASS,
     CUT_BLOCK,
     CUTS_PER_HULL,
@@ -89,33 +88,30 @@ def _bounds_kernel(table, candidates, directions, rest):
     """Upper bounds on candidate qualities, min_u max(rest_j(u), h_c(u)).
 
     Args:
-      table: (N, m, 6) wrenches; candidates: (C,) point indices, C one of the call sizes.
+      table: (N, m, 6) wrenches; candidates: (BOUND_CALL,) point indices.
       directions: (U, 6) unit directions; rest: (J, U) support of the grasp without contact j.
     Returns:
-      (C, J) bounds. Blocks of candidates keep the (C, m, U) products out of memory
+      (BOUND_CALL, J) bounds. Blocks of candidates keep the (C, m, U) products out of memory
       (for thousands of candidates and directions they would take a large share of memory).
     """
-    block = min(BOUND_BLOCK, candidates.shape[0])
 
-    def one(idx):
+    def block(idx):
         support = jnp.max(jnp.einsum("cmk,uk->cmu", table[idx], directions), axis=1)  # (B, U)
         return jnp.min(jnp.maximum(rest[None, :, :], support[:, None, :]), axis=-1)  # (B, J)
 
-    return jax.lax.map(one, candidates.reshape(-1, block)).reshape(-1, rest.shape[0])
+    return jax.lax.map(block, candidates.reshape(-1, BOUND_BLOCK)).reshape(-1, rest.shape[0])
 
 
 def _kernel_bounds(table_j, candidates, directions, rest, fingers):
     """_bounds_kernel over any number of candidates and directions, (C, J) as NumPy.
 
     Padding by repetition changes no min or max, and keeps the compiled shapes few: U to a
-    power of two, J to the number of fingers, the candidates to whole calls (of a few sizes, so
-    that the short lists of rows left by the cheaper passes are not padded to a long call)."""
+    power of two, J to the number of fingers, the candidates to whole calls."""
     n_rest, u = len(rest), bucket(max(len(directions), 128))
     padded = jnp.asarray(np.resize(directions, (u, 6)))
     rest = jnp.asarray(np.resize(np.resize(rest.T, (u, n_rest)).T, (fingers, u)))
-    call = next(size for size in BOUND_CALLS if size >= len(candidates) or size == BOUND_CALL)
-    c = -(-len(candidates) // call) * call
-    calls = np.resize(candidates, c).reshape(-1, call)
+    c = -(-len(candidates) // BOUND_CALL) * BOUND_CALL
+    calls = np.resize(candidates, c).reshape(-1, BOUND_CALL)
     out = [
         compilation.run(_bounds_kernel, table_j, jnp.asarray(idx), padded, rest) for idx in calls
     ]

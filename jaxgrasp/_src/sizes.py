@@ -29,13 +29,11 @@ SUPPORT_BLOCK = 1 << 16
 MASK_BUDGET = 1 << 26
 
 # Frictional Algorithm 2 bounds: candidates per step of the kernel (its (block, edges, directions)
-# products stay small), candidates per call (a few compiled shapes, so that a short list of rows
-# is not padded to a long call), the directions of the kernel's first, cheap pass, and those of
-# the NumPy prefilter before it (for three fingers these are the ±u0 of the rests' hyperplanes,
-# which most candidates do not straddle).
+# products stay small), candidates per call (one compiled shape), the directions of the kernel's
+# first, cheap pass, and, per replaceable contact, those of the NumPy prefilter before it (three
+# fingers: the rests' ±u0 among them, which most candidates do not straddle).
 BOUND_BLOCK = 128
-BOUND_CALLS = (32, 128, 512)
-BOUND_CALL = BOUND_CALLS[-1]
+BOUND_CALL = 512
 BOUND_FIRST_PASS = 256
 PREFILTER_DIRECTIONS = 4
 
