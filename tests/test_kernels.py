@@ -138,9 +138,9 @@ def test_cut_bounds_are_the_direct_bound_over_every_direction_held():
         )
 
     cuts.add(facets(40), 0.5)
-    order = ((flat, 1.0) for flat in rng.permutation(300 * len(facet_contacts)))
+    order = iter(rng.permutation(300 * len(facet_contacts)))
     checked = 0
-    for i, (flat, _, cut) in enumerate(
+    for i, (flat, cut) in enumerate(
         alg2_hull._cut_bounds(order, len(facet_contacts), cuts, candidate_wrenches)
     ):
         if i % 37 == 5:

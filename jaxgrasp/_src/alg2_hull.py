@@ -198,23 +198,21 @@ class _Cuts:
 
 
 def _cut_bounds(order, n_cols, cuts, candidate_wrenches):
-    """Yields (flat index, bound, cut()) for the (flat index, bound) pairs of `order`: cut() is
-    the candidate's cut bound over every direction `cuts` holds when it is called. The bounds
-    are computed for a block of candidates at a time (8 first, as the loop often stops there,
-    doubling to CUT_BLOCK), and brought up to date with the directions added since, only for
-    the candidates not yet yielded."""
+    """Yields (flat index, cut()) in `order`: cut() is the candidate's cut bound over every
+    direction `cuts` holds when it is called. The bounds are computed for a block of candidates
+    at a time (8 first, as the loop often stops there, doubling to CUT_BLOCK), and brought up
+    to date with the directions added since, only for the candidates not yet yielded."""
     size = 8
     while True:
-        pairs = list(itertools.islice(order, size))
-        if not pairs:
+        block = np.fromiter(itertools.islice(order, size), dtype=np.int64)
+        if len(block) == 0:
             return
         size = min(2 * size, CUT_BLOCK)
-        block = np.array([flat for flat, _ in pairs], dtype=np.int64)
         c, cols = np.divmod(block, n_cols)
         wrenches = candidate_wrenches[c]
         values = cuts.bounds(wrenches, cols)
         seen = len(cuts.directions)
-        for i, (flat, bound) in enumerate(pairs):
+        for i in range(len(block)):
 
             def cut(i=i):
                 nonlocal seen
@@ -223,7 +221,7 @@ def _cut_bounds(order, n_cols, cuts, candidate_wrenches):
                     seen = len(cuts.directions)
                 return values[i]
 
-            yield flat, bound, cut
+            yield block[i], cut
 
 
 def _descending(bounds):
@@ -270,11 +268,13 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
         bounds = candidate_bounds(
             table_j, own, candidates, candidate_wrenches, facet_contacts, directions, threshold
         )
-        order = ((flat, bounds.flat[flat]) for flat in _descending(bounds))
         best_q, tied = threshold, []  # tied: (point, slot, q, grasp, hull) near best_q
         cuts = _Cuts(own, facet_contacts)
-        for flat, bound, cut in _cut_bounds(order, len(facet_contacts), cuts, candidate_wrenches):
+        for flat, cut in _cut_bounds(
+            _descending(bounds), len(facet_contacts), cuts, candidate_wrenches
+        ):
             c, col = divmod(int(flat), len(facet_contacts))
+            bound = bounds[c, col]
             if (bound < best_q * (1 - 2 * TIE_RTOL)) if tied else (bound <= best_q):
                 break  # no remaining bound can win, or tie
             if cut() <= best_q * (1 - CUT_RTOL):
