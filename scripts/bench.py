@@ -1,6 +1,6 @@
 """Benchmark of jaxgrasp against plain NumPy/SciPy references (scripts/bench_reference.py).
 
-    python scripts/bench.py [--quick] [--only W1,W2,W3,W3-cold,W4,W4-FC,W5,W6,W7,W8]
+    python scripts/bench.py [--quick] [--only W1,W2,W3,W3-cold,W4,W4-FC,W5,W6,W7,W8,W9]
                             [--repeats 3]
                             [--ref-budget 60] [--w2-restarts 100] [--w2-repeats 1]
                             [--w5-restarts 100] [--json PATH]
@@ -36,6 +36,11 @@ that everything runs: CI uses it and asserts nothing about time):
       one disturbance at a time, on the same model; agreement: the same verdict (shift under 10 %
       of the diagonal or not) for all twelve disturbances (a grasp that loses the object drifts
       apart in the last digits between the two loops, which round differently).
+  W9  frictional Algorithm 1's memory: jg.find_fc_grasps on the knight subdivided to 330,001
+      points (subdivided_knight), 4 fingers mu 0.5 m 8, 16 restarts: the peak RSS of the first
+      call (the feasibility LP included) over the RSS with the object loaded, then the timed
+      calls; in a process with the compiled kernels in a fresh persistent cache (filled by a
+      process before it, whose peak, the compiler's included, is reported beside it).
 
 Each workload runs in a fresh worker process, so that its peak memory is its own: "peak RSS" is
 the worker's resident-set high-water (resource.getrusage ru_maxrss) when the jaxgrasp timings
@@ -78,7 +83,7 @@ MESHES = os.path.join(HERE, "..", "data", "meshes")  # the repository's meshes (
 ORIGINAL_KNIGHT = os.path.join(MESHES, "knight", "staunton_knight_original.stl")
 CRACKER_BOX = os.path.join(MESHES, "ycb", "003_cracker_box", "textured.obj")
 POWER_DRILL = os.path.join(MESHES, "ycb", "035_power_drill", "textured.obj")
-WORKLOADS = ("W1", "W2", "W3", "W3-cold", "W4", "W4-FC", "W5", "W6", "W7", "W8")
+WORKLOADS = ("W1", "W2", "W3", "W3-cold", "W4", "W4-FC", "W5", "W6", "W7", "W8", "W9")
 QUALITY_RTOL = 1e-9
 
 
@@ -433,6 +438,54 @@ def w5(args):
 
 def w6(args):
     return frictional_first("W6", POWER_DRILL, 200, 4, args)
+
+
+def current_rss_mib():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def w9_once(args):
+    """One W9 process: the peak RSS of Algorithm 1's first call over the RSS with the object
+    loaded, with the persistent compilation cache on (as the command has it), then the timed
+    calls."""
+    import jaxgrasp as jg
+
+    jg.enable_persistent_cache()
+    obj = jg.load_object("knight" if args.quick else subdivided_knight())
+    model = jg.ContactModel(4, mu=0.5, cone_edges=8)
+    restarts = 2 if args.quick else 16
+    loaded = current_rss_mib()
+    walls = []
+    for i in range(1 + args.repeats):
+        start = time.perf_counter()
+        jg.find_fc_grasps(obj, model, restarts=restarts, seed=i)
+        walls.append(time.perf_counter() - start)
+        if i == 0:
+            over = peak_rss_mib() - loaded
+    row = grasps_row("W9", "Alg. 1", obj, model, restarts, walls)
+    return [dict(row, unit=None, over_object_mib=over, mean_final_q=None)]
+
+
+def w9(args):
+    """W9: two processes of w9_once on one fresh cache folder: the first compiles (its peak
+    holds the compiler's memory), the second loads the compiled kernels, as a second run of
+    the command does. The row is the second, its phase naming both peaks."""
+    overs = []
+    with tempfile.TemporaryDirectory() as cache:
+        for _ in range(2):
+            with tempfile.NamedTemporaryFile(suffix=".json") as out:
+                command = [sys.executable, os.path.abspath(__file__), *sys.argv[1:]]
+                command += ["--worker", "W9-once", "--worker-out", out.name]
+                subprocess.run(command, check=True, env=dict(os.environ, JAXGRASP_CACHE=cache))
+                row = json.load(open(out.name))["rows"][0]
+            overs.append(row["over_object_mib"])
+    log(
+        f"  [W9] N={row['n_points']}: peak over the loaded object {overs[0]:.0f} MiB compiling, "
+        f"{overs[1]:.0f} MiB with the compiled kernels cached"
+    )
+    phase = f"Alg. 1: peak +{overs[1]:.0f} MiB over the object (+{overs[0]:.0f} compiling)"
+    return [dict(row, phase=phase, over_object_compiling_mib=overs[0])]
 
 
 def random_grasps(rng, n_points, count, fingers):
@@ -862,6 +915,8 @@ def worker(args):
         "W6": w6,
         "W7": w7,
         "W8": w8,
+        "W9": w9,
+        "W9-once": w9_once,
     }
     out = workers[args.worker](args)
     rows, scaling = out if isinstance(out, tuple) else (out, [])

@@ -130,7 +130,7 @@ def test_two_antipodal_frictional_contacts_span_all_of_their_hyperplane():
         table = object_wrenches(obj, model)
         normals, u = hull.cone_facets(table[base].reshape(-1, 6))
         assert len(normals) == 0 and u is not None
-        _, c2 = alg1.classify_against_cone(table, base, "any")
+        _, c2 = alg1.classify_against_cone(obj, model, base, "any")
     rng = np.random.default_rng(0)
     inside, outside = np.flatnonzero(c2), np.setdiff1d(np.flatnonzero(~c2), base)
     assert len(inside) and len(outside)

@@ -24,15 +24,20 @@ from scipy.optimize import linprog
 
 from jaxgrasp._src import batching, compilation, progress
 from jaxgrasp._src.checks import check_choice, check_count
-from jaxgrasp._src.contact import ContactModel, object_wrenches
+from jaxgrasp._src.contact import (
+    ContactModel,
+    object_wrenches,
+    point_wrenches,
+    primitive_wrenches,
+    wrench_blocks,
+)
 from jaxgrasp._src.errors import InputError
-from jaxgrasp._src.hull import cone_facets, spans_r6
+from jaxgrasp._src.hull import cone_facets, rank
 from jaxgrasp._src.objects import GraspObject
 from jaxgrasp._src.sizes import (
     CLASSIFY_BLOCK,
     MASK_BUDGET,
     RESTART_CHUNK,
-    SUPPORT_BLOCK,
     SUPPORT_DIRECTIONS,
     bucket,
     pad_points,
@@ -202,25 +207,55 @@ def _simplex_chunk(max_iter, n_points, wrenches, keys, active):
     return jax.lax.map(one, (keys, active))
 
 
-def _by_point_blocks(classify, wrenches, base):
+class _Surface(typing.NamedTuple):
+    """The object's points and inward normals on the device, padded (by repeating point 0) to
+    whole CLASSIFY_BLOCKs, with its torque centre and scale. The classification kernels build
+    each block's wrenches from them, so that the (N, m, 6) table is never held: it is 127 MB at
+    330k points and 8 cone edges, the points and normals 16 MB. (XLA fuses those products, so
+    its wrenches may differ from object_wrenches' in the last bit.)"""
+
+    points: jax.Array
+    normals: jax.Array
+    center: jax.Array
+    torque_scale: jax.Array
+
+
+def _surface(obj):
+    pad = -obj.n_points % CLASSIFY_BLOCK
+
+    def padded(x):
+        return jnp.asarray(np.concatenate([x, np.repeat(x[:1], pad, axis=0)]))
+
+    return _Surface(
+        padded(obj.points),
+        padded(obj.normals),
+        jnp.asarray(obj.center),
+        jnp.asarray(obj.torque_scale, jnp.float64),
+    )
+
+
+def _by_point_blocks(classify, model, surface, base):
     """Runs classify(block (B, m, 6)) -> (c1, c2_any, c2_all) over blocks of points (lax.map),
-    so that the (N, m, F) products against hundreds of facets never exist at once (they would
-    take hundreds of megabytes and most of the time), then drops S
-    from C2 and adds it to C1."""
-    n = wrenches.shape[0]
-    padded = -(-n // CLASSIFY_BLOCK) * CLASSIFY_BLOCK
-    blocks = jnp.concatenate([wrenches, jnp.repeat(wrenches[:1], padded - n, axis=0)])
-    out = jax.lax.map(classify, blocks.reshape(-1, CLASSIFY_BLOCK, *wrenches.shape[1:]))
-    c1, c2_any, c2_all = (x.reshape(-1)[:n] for x in out)
-    in_s = jnp.zeros(n, bool).at[base].set(True)
+    each block's wrenches built from its points and normals, so that neither the wrench table
+    nor the (N, m, F) products against hundreds of facets ever exist at once; then drops S from
+    C2 and adds it to C1. Returns (N',) masks over the padded points."""
+
+    def one(block):
+        points, normals = block
+        wrenches = primitive_wrenches(points, normals, surface.center, surface.torque_scale, model)
+        return classify(wrenches)
+
+    blocks = tuple(x.reshape(-1, CLASSIFY_BLOCK, 3) for x in (surface.points, surface.normals))
+    c1, c2_any, c2_all = (x.reshape(-1) for x in jax.lax.map(one, blocks))
+    in_s = jnp.zeros(c1.shape[0], bool).at[base].set(True)
     return c1 | in_s, c2_any & ~in_s, c2_all & ~in_s
 
 
-@jax.jit
-def _classify_cone(wrenches, normals, base):
+@functools.partial(jax.jit, static_argnums=0)
+def _classify_cone(model, surface, normals, base):
     """Points against cone(S) given its facet normals (F, 6), padded by repetition.
 
-    Returns (c1, c2_any, c2_all), each (N,) bool over contacts: all wrenches in cone(S);
+    Returns (c1, c2_any, c2_all), each (N',) bool over contacts: all wrenches in cone(S);
     any / all wrenches strictly in C2.
     """
 
@@ -230,11 +265,11 @@ def _classify_cone(wrenches, normals, base):
         in_c1 = jnp.max(d, axis=-1) < CLASSIFY_TOL
         return jnp.all(in_c1, axis=1), jnp.any(in_c2, axis=1), jnp.all(in_c2, axis=1)
 
-    return _by_point_blocks(classify, wrenches, base)
+    return _by_point_blocks(classify, model, surface, base)
 
 
-@jax.jit
-def _classify_flat_cone(wrenches, normals, u, base):
+@functools.partial(jax.jit, static_argnums=0)
+def _classify_flat_cone(model, surface, normals, u, base):
     """Points against a cone(S) that spans only the hyperplane H0 = u^⊥ (two frictional fingers).
 
     A contact's wrenches w_i, w_j on opposite sides of H0 combine into z = (-u·w_j) w_i +
@@ -243,7 +278,8 @@ def _classify_flat_cone(wrenches, normals, u, base):
     in C2 of H0 (mode "any"; "all": every such z does).
 
     Args:
-      wrenches: (N, m, 6); normals: (F, 6) facets of cone(S) inside H0; u: (6,); base: (k,).
+      model: the ContactModel; surface: _Surface; normals: (F, 6) facets of cone(S) inside H0;
+        u: (6,); base: (k,).
     Returns:
       (c1, c2_any, c2_all) as _classify_cone; c1 is S itself (nothing else is ruled out).
     """
@@ -261,10 +297,17 @@ def _classify_flat_cone(wrenches, normals, u, base):
         all_c2 = any_c2 & jnp.all(~pair | in_c2, axis=(1, 2))
         return jnp.zeros_like(any_c2), any_c2, all_c2
 
-    return _by_point_blocks(classify, wrenches, base)
+    return _by_point_blocks(classify, model, surface, base)
 
 
-_replace_jit = jax.jit(_replace_nearest)
+_random_member_jit = jax.jit(_random_member)
+
+
+@jax.jit
+def _nearest_jit(rows, row):
+    """The index of the row of rows (k, 6) nearest to row (6,): _replace_nearest's choice, from
+    the mean wrenches of S and of the new point only."""
+    return jnp.argmin(jnp.linalg.norm(rows - row, axis=1))
 
 
 _initial_jit = jax.jit(
@@ -272,19 +315,18 @@ _initial_jit = jax.jit(
 )
 
 
-def classify_against_cone(table, base, mode, table_j=None):
+def classify_against_cone(obj, model, base, mode, surface=None):
     """Algorithm 1's classification of every point against cone(S), S = the base's wrenches.
 
     Args:
-      table: (N, m, 6) wrenches; base: (k,) contacts of S; mode: "any" or "all".
-      table_j: the same table as a JAX array, when the caller holds one.
+      obj: a GraspObject; model: a frictional ContactModel; base: (k,) contacts of S;
+      mode: "any" or "all"; surface: the object's _Surface, when the caller holds one.
     Returns:
       (c1, c2), (N,) bool: contacts wholly in cone(S) (S itself included), and the contacts
       that complete S to an FC grasp.
     """
-    n_points = table.shape[0]
-    table_j = jnp.asarray(table) if table_j is None else table_j
-    facets = cone_facets(table[base].reshape(-1, 6))
+    n_points = obj.n_points
+    facets = cone_facets(point_wrenches(obj, model, base).reshape(-1, 6))
     in_s = np.zeros(n_points, bool)
     in_s[base] = True
     if facets is None:  # S spans too little: C1 and C2 are empty
@@ -293,30 +335,40 @@ def classify_against_cone(table, base, mode, table_j=None):
     if len(normals) == 0 and u is None:  # S alone is FC: every point completes it
         return in_s, ~in_s
     if len(normals) == 0:  # cone(S) is all of H0: a contact completes S
-        side = table @ u  # when it has wrenches strictly on both sides
-        both = np.any(side > CLASSIFY_TOL, axis=1) & np.any(side < -CLASSIFY_TOL, axis=1)
+        both = np.zeros(n_points, bool)  # when it has wrenches strictly on both sides
+        for start, w in wrench_blocks(obj, model):
+            side = w @ u
+            both[start : start + len(w)] = np.any(side > CLASSIFY_TOL, axis=1) & np.any(
+                side < -CLASSIFY_TOL, axis=1
+            )
         return in_s, both & ~in_s
+    surface = _surface(obj) if surface is None else surface
     padded = jnp.asarray(np.resize(normals, (bucket(len(normals)), 6)))
     if u is None:
-        out = compilation.run(_classify_cone, table_j, padded, jnp.asarray(base))
+        out = compilation.run(_classify_cone, surface, padded, jnp.asarray(base), static=(model,))
     else:
         out = compilation.run(
-            _classify_flat_cone, table_j, padded, jnp.asarray(u), jnp.asarray(base)
+            _classify_flat_cone,
+            surface,
+            padded,
+            jnp.asarray(u),
+            jnp.asarray(base),
+            static=(model,),
         )
-    c1, c2_any, c2_all = (np.asarray(x) for x in out)
+    c1, c2_any, c2_all = (np.asarray(x)[:n_points] for x in out)
     return c1, c2_any if mode == "any" else c2_all
 
 
-def _cone_search(table, table_j, normal_wrenches, key, size, mode, max_iter):
+def _cone_search(obj, model, surface, key, size, mode, max_iter):
     """One restart of the general case on the host: Qhull per iteration, JAX classification.
-    table_j: the table as a JAX array, one copy shared by every restart."""
-    n_points = table.shape[0]
+    surface: the object's _Surface, one device copy shared by every restart."""
+    n_points = obj.n_points
     step_key = _split(key)[1]
     base = np.asarray(compilation.run(_initial_jit, key, static=(n_points, size)))
     explored = np.zeros(n_points, bool)
     iteration = 0
     while True:
-        c1, c2 = classify_against_cone(table, base, mode, table_j)
+        c1, c2 = classify_against_cone(obj, model, base, mode, surface)
         explored |= c1
         if c2.any():
             return base, c2, iteration, FOUND
@@ -324,45 +376,64 @@ def _cone_search(table, table_j, normal_wrenches, key, size, mode, max_iter):
             return base, c2, iteration, EXHAUSTED
         if iteration >= max_iter:
             return base, c2, iteration, MAX_ITER
-        base = np.asarray(
+        # _replace_nearest, with the mean wrenches of S and of the new point computed here
+        # (the rows of the table's mean, bit for bit) rather than held for all N points.
+        new = int(
             compilation.run(
-                _replace_jit,
-                jnp.asarray(base),
-                normal_wrenches,
+                _random_member_jit,
                 jax.random.fold_in(step_key, iteration),
                 jnp.asarray(~explored),
             )
         )
+        means = point_wrenches(obj, model, np.append(base, new)).mean(axis=1)
+        slot = compilation.run(_nearest_jit, jnp.asarray(means[:-1]), jnp.asarray(means[-1]))
+        base = base.copy()
+        base[int(slot)] = new
         iteration += 1
 
 
-def fc_possible(table) -> bool:
-    """Whether the origin is strictly inside the hull of all of Ω's wrenches (N, m, 6).
+def fc_possible(obj, model) -> bool:
+    """Whether the origin is strictly inside the hull of all of Ω's wrenches.
 
     Any FC grasp needs it. True exactly when the wrenches span R^6 and strictly positive weights
     balance them (_balanced). The hull of a subset lies inside the hull of all, so the LP first
     runs on the support points of a few hundred fixed directions (hull vertices that surround
-    the origin when anything does), and on every wrench only when that small LP says no.
+    the origin when anything does), and on every wrench only when that small LP says no. Both
+    passes over the wrenches go block by block (contact.wrench_blocks): the table of all of
+    them is built only for that last LP.
     """
-    w = table.reshape(-1, 6)
-    if not spans_r6(w):
+    spans, support = _rank_and_support(obj, model, _SUPPORT_DIRECTIONS)
+    if not spans:
         return False
-    support = _support_points(w, _SUPPORT_DIRECTIONS)
-    return (len(support) > 6 and _balanced(w[support])) or _balanced(w)
+    return (len(support) > 6 and _balanced(support)) or _balanced(
+        object_wrenches(obj, model).reshape(-1, 6)
+    )
 
 
-def _support_points(w, directions):
-    """Indices of the wrenches w (k, 6) that maximise d·w for each of the (D, 6) directions,
-    in blocks of wrenches so that the (D, block) products stay small."""
+def _rank_and_support(obj, model, directions):
+    """One pass over Ω's wrenches, block by block: whether they span R^6, and the wrenches that
+    maximise d·w for each of the (D, 6) directions (each once, in order of their place in the
+    table; the first of equal maxima).
+
+    The rank is that of R in their QR factorisation, built one block at a time (R of [R; next
+    block]): R has the singular values of all the wrenches.
+    """
+    r = np.zeros((0, 6))
     best = np.full(len(directions), -np.inf)
     index = np.zeros(len(directions), np.int64)
-    for start in range(0, len(w), SUPPORT_BLOCK):
-        values = directions @ w[start : start + SUPPORT_BLOCK].T  # (D, block)
+    rows = np.zeros((len(directions), 6))
+    every = np.arange(len(directions))
+    for start, w in wrench_blocks(obj, model):
+        flat = w.reshape(-1, 6)
+        r = np.linalg.qr(np.vstack([r, flat]), mode="r")
+        values = directions @ flat.T  # (D, block)
         top = np.argmax(values, axis=1)
-        value = values[np.arange(len(directions)), top]
-        better = value > best
-        best[better], index[better] = value[better], start + top[better]
-    return np.unique(index)
+        better = values[every, top] > best
+        best[better] = values[every, top][better]
+        index[better] = start * w.shape[1] + top[better]
+        rows[better] = flat[top[better]]
+    _, first = np.unique(index, return_index=True)
+    return rank(r) == 6, rows[first]
 
 
 def _fixed_directions(count, seed=0):
@@ -399,10 +470,10 @@ def _balanced(w) -> bool:
 _FC_POSSIBLE = weakref.WeakKeyDictionary()
 
 
-def _fc_possible_cached(obj, model, table):
+def _fc_possible_cached(obj, model):
     answers = _FC_POSSIBLE.setdefault(obj, {})
     if model not in answers:
-        answers[model] = fc_possible(table)
+        answers[model] = fc_possible(obj, model)
     return answers[model]
 
 
@@ -443,14 +514,16 @@ def find_fc_grasps(
     n = model.fingers
     if obj.n_points < n:
         raise InputError(f"{n} fingers need at least {n} points, the object has {obj.n_points}")
-    table = object_wrenches(obj, model)
     keys = restart_keys(int(seed), int(first_restart), restarts)
-    if not _fc_possible_cached(obj, model, table):
+    if not _fc_possible_cached(obj, model):
         return _nothing(restarts, n)
     if model.simplex:
+        table = object_wrenches(obj, model)
         base, completions, iterations, status = _simplex_restarts(table, keys, max_iter)
     else:
-        base, completions, iterations, status = _cone_restarts(table, keys, n - 1, mode, max_iter)
+        base, completions, iterations, status = _cone_restarts(
+            obj, model, keys, n - 1, mode, max_iter
+        )
     return _assemble(base, completions, iterations, status, keys)
 
 
@@ -475,12 +548,12 @@ def _simplex_restarts(table, keys, max_iter):
     return base, completions, iterations, status
 
 
-def _cone_restarts(table, keys, size, mode, max_iter):
+def _cone_restarts(obj, model, keys, size, mode, max_iter):
     """Every other model: one host loop per restart (Qhull per iteration), on every core."""
-    normal_wrenches, table_j = jnp.asarray(table.mean(axis=1)), jnp.asarray(table)
+    surface = _surface(obj)
 
     def one(key):
-        run = _cone_search(table, table_j, normal_wrenches, key, size, mode, max_iter)
+        run = _cone_search(obj, model, surface, key, size, mode, max_iter)
         progress.report(1)
         return run
 

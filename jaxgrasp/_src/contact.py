@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxgrasp._src.errors import InputError
+from jaxgrasp._src.sizes import WRENCH_BLOCK
 
 MIN_FINGERS_FRICTIONLESS = 7
 MIN_FINGERS_FRICTIONAL = 3
@@ -127,6 +128,23 @@ def primitive_wrenches(points, normals, center, torque_scale, model: ContactMode
 def object_wrenches(obj, model: ContactModel):
     """(N, m, 6) float64: the primitive wrenches of every point of an object (NumPy)."""
     return primitive_wrenches(obj.points, obj.normals, obj.center, obj.torque_scale, model)
+
+
+def point_wrenches(obj, model: ContactModel, contacts):
+    """(k, m, 6) float64: object_wrenches(obj, model)[contacts], bit for bit, without the table
+    of all N points (NumPy computes each row alike, whatever the rows around it)."""
+    idx = np.asarray(contacts, dtype=np.int64)
+    return primitive_wrenches(
+        obj.points[idx], obj.normals[idx], obj.center, obj.torque_scale, model
+    )
+
+
+def wrench_blocks(obj, model: ContactModel, block: int = WRENCH_BLOCK):
+    """object_wrenches(obj, model) in consecutive blocks of points, bit for bit: (start, (B, m,
+    6)) pairs, so that a pass over every wrench never holds all N·m of them (at 330k points and
+    8 cone edges the table is 127 MB)."""
+    for start in range(0, obj.n_points, block):
+        yield start, point_wrenches(obj, model, np.arange(start, min(start + block, obj.n_points)))
 
 
 def frame_wrenches(obj) -> np.ndarray:

@@ -20,10 +20,13 @@ POINT_ALIGN = 128
 # products against hundreds of facets never exist for all points at once.
 CLASSIFY_BLOCK = 64
 
-# Algorithm 1's feasibility check: directions whose support points make the small LP tried first,
-# and wrenches per block of their products.
+# Passes over every wrench on the host (the feasibility check, the contacts' mean wrenches):
+# points per block, so that the (N, m, 6) table of all of them is never built (127 MB at 330k
+# points and 8 cone edges; a block of 4,096 is 1.5 MB).
+WRENCH_BLOCK = 1 << 12
+
+# Algorithm 1's feasibility check: directions whose support points make the small LP tried first.
 SUPPORT_DIRECTIONS = 64
-SUPPORT_BLOCK = 1 << 16
 
 # Algorithm 1, seven frictionless fingers: restarts x points of completion masks held at once.
 MASK_BUDGET = 1 << 26
