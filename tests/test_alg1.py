@@ -157,3 +157,41 @@ def test_initial_sets_are_uniform_and_distinct():
     observed = counts[counts > 0]
     assert len(observed) == 60  # 5 * 4 * 3 ordered choices
     assert chisquare(observed).pvalue > 1e-4
+
+
+@pytest.mark.parametrize("model", [jg.ContactModel(4, mu=0.5), jg.ContactModel(7)])
+def test_wrench_rows_and_blocks_are_the_table_bit_for_bit(knight, model):
+    """Frictional Algorithm 1 never builds the (N, m, 6) table: the rows it computes instead
+    (of S, of a new point, block by block) must be the table's, to the last bit."""
+    from jaxgrasp._src.contact import object_wrenches, point_wrenches, wrench_blocks
+
+    table = object_wrenches(knight, model)
+    rows = np.random.default_rng(0).integers(0, knight.n_points, 40)
+    assert np.array_equal(point_wrenches(knight, model, rows), table[rows])
+    blocks = list(wrench_blocks(knight, model, block=777))
+    assert [start for start, _ in blocks] == list(range(0, knight.n_points, 777))
+    assert np.array_equal(np.concatenate([w for _, w in blocks]), table)
+
+
+@pytest.mark.parametrize(
+    "make, model",
+    [
+        (lambda: jg.load_object("knight"), jg.ContactModel(4, mu=0.5)),
+        (lambda: jg.load_object("box"), jg.ContactModel(3, mu=0.2, cone_edges=5)),
+        (sphere_cloud, jg.ContactModel(7)),  # no torques: rank 3
+    ],
+)
+def test_feasibility_pass_in_blocks_is_the_whole_tables(make, model, monkeypatch):
+    """The one pass of the feasibility check, in blocks of 777 points: the same rank decision
+    as an SVD of every wrench, and the same support wrenches as an argmax over all of them."""
+    import functools
+
+    from jaxgrasp._src import alg1, contact, hull
+
+    obj = make()
+    monkeypatch.setattr(alg1, "wrench_blocks", functools.partial(contact.wrench_blocks, block=777))
+    flat = contact.object_wrenches(obj, model).reshape(-1, 6)
+    directions = alg1._fixed_directions(40, seed=3)
+    spans, support = alg1._rank_and_support(obj, model, directions)
+    assert spans == (hull.rank(flat) == 6)
+    assert np.array_equal(support, flat[np.unique(np.argmax(directions @ flat.T, axis=1))])
