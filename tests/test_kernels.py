@@ -220,3 +220,40 @@ def test_quality_hull_of_a_nearly_flat_set_is_none():
     w -= w.mean(axis=0)  # the origin inside, in the flat five dimensions
     assert hull(w) is None
     assert quality_hull(w) is None and largest_ball(w) == 0.0
+
+
+def test_traced_kernels_kept_on_disk_give_the_same_results(knight, tmp_path, monkeypatch):
+    """With the cache on, a kernel's traced program is written once and read back by a new
+    process (here: the in-memory executables dropped) instead of tracing again: the results
+    stay the same to the last bit, frictional (a NamedTuple in) and seven-finger (one out)."""
+    from jaxgrasp._src import compilation
+
+    cases = [(jg.ContactModel(4, mu=0.5), "first"), (jg.ContactModel(7), "best")]
+
+    def run():
+        monkeypatch.setattr(compilation, "_EXECUTABLES", {})
+        out = []
+        for model, strategy in cases:
+            res = jg.synthesize(
+                knight, model, restarts=2, seed=4, strategy=strategy, max_iter_opt=3
+            )
+            out += [res.initial, res.opt.grasps, res.opt.quality, res.fc.completions]
+        return out
+
+    def same(a, b):
+        return all(
+            np.array_equal(x, y) if not isinstance(x, list) else all(map(np.array_equal, x, y))
+            for x, y in zip(a, b)
+        )
+
+    plain = run()
+    monkeypatch.setattr(compilation, "_TRACED_FOLDER", [str(tmp_path)])
+    written = run()
+    files = sorted(tmp_path.iterdir())
+    assert len(files) >= 4 and same(plain, written)
+
+    def no_tracing(*args, **kwargs):
+        raise AssertionError("traced again although the trace is on disk")
+
+    monkeypatch.setattr(compilation.export, "export", no_tracing)
+    assert same(plain, run()) and sorted(tmp_path.iterdir()) == files

@@ -207,6 +207,7 @@ def _simplex_chunk(max_iter, n_points, wrenches, keys, active):
     return jax.lax.map(one, (keys, active))
 
 
+@compilation.traced_tree
 class _Surface(typing.NamedTuple):
     """The object's points and inward normals on the device, padded (by repeating point 0) to
     whole CLASSIFY_BLOCKs, with its torque centre and scale. The classification kernels build

@@ -120,6 +120,7 @@ def swap_qualities(a, b, columns):
     return jnp.where(q2 > FC_TOL**2, q2, 0.0), vertex
 
 
+@compilation.traced_tree
 class _State(typing.NamedTuple):
     grasp: jax.Array  # (7,) int
     quality: jax.Array  # ()

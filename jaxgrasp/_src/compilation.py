@@ -3,20 +3,30 @@
 jaxgrasp turns on float64 only inside its own calls (jax.enable_x64), so importing it does not
 change a user's other JAX code. Every kernel is compiled ahead of time once per shape; the cache
 makes a new seed, object of the same size or batch of the same size reuse the executable.
+
+With the persistent cache on (the command turns it on), a kernel's traced program is kept on disk
+too (jax.export, under traced/ in the cache folder): tracing and lowering our kernels took 0.07
+to 0.5 s each in a new process, about 1.2 s of a 200-restart `jaxgrasp synth`, and JAX's own
+cache, which skips only the XLA compile, needs the traced program for its key. The file's name
+hashes what the trace depends on: jaxgrasp's source, JAX's version, the backend, the x64 flag,
+the kernel, its static arguments and its arguments' shapes and dtypes.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 import threading
 import time
 
 import jax
+from jax import export
 
 _EXECUTABLES = {}
 _COMPILE_LOCK = threading.Lock()
 _COMPILE_SECONDS = [0.0]  # total spent compiling, read by the driver to report compile time apart
+_TRACED_FOLDER = [None]  # where traced kernels are kept; set by enable_persistent_cache
 
 
 def compile_seconds() -> float:
@@ -26,7 +36,7 @@ def compile_seconds() -> float:
 
 def cache_folder() -> str:
     """jaxgrasp's cache folder: $JAXGRASP_CACHE, else $XDG_CACHE_HOME/jaxgrasp, else
-    ~/.cache/jaxgrasp (compiled kernels, and the convex pieces of simulated meshes)."""
+    ~/.cache/jaxgrasp (compiled and traced kernels, the convex pieces of simulated meshes)."""
     return os.environ.get("JAXGRASP_CACHE") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "jaxgrasp"
     )
@@ -55,7 +65,75 @@ def enable_persistent_cache(path: str | os.PathLike | None = None) -> str | None
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    _TRACED_FOLDER[0] = os.path.join(path, "traced")
     return path
+
+
+def traced_tree(cls):
+    """Class decorator: a NamedTuple that a kernel takes or returns, registered so that its
+    traced program can be written (jax.export names every container type it meets)."""
+    export.register_namedtuple_serialization(
+        cls, serialized_name=f"{cls.__module__}.{cls.__qualname__}"
+    )
+    return cls
+
+
+@functools.cache
+def _source_digest() -> str:
+    """A hash of every source file of jaxgrasp: a traced kernel depends on its helpers and
+    constants, wherever they are defined."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    digest = hashlib.sha256()
+    for name in sorted(os.listdir(here)):
+        if name.endswith(".py"):
+            with open(os.path.join(here, name), "rb") as f:
+                digest.update(name.encode() + b"\0" + f.read())
+    return digest.hexdigest()
+
+
+def _traced_path(jitted, static, args):
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    code = getattr(getattr(jitted, "__wrapped__", jitted), "__code__", None)
+    key = repr(
+        (
+            _source_digest(),
+            jax.__version__,
+            jax.default_backend(),
+            jax.config.jax_enable_x64,
+            getattr(jitted, "__module__", ""),
+            getattr(jitted, "__qualname__", repr(jitted)),
+            code and (os.path.basename(code.co_filename), code.co_firstlineno),  # lambdas
+            static,
+            str(tree),
+            [(a.shape, str(a.dtype), bool(getattr(a, "weak_type", False))) for a in leaves],
+        )
+    )
+    name = hashlib.sha256(key.encode()).hexdigest()[:40] + ".jaxexport"
+    return os.path.join(_TRACED_FOLDER[0], name)
+
+
+def _lower(jitted, static, args):
+    """jitted lowered for args: from its traced program on disk when the cache is on and holds
+    it, else traced now (and written, when the cache is on)."""
+    if _TRACED_FOLDER[0] is None or not all(hasattr(a, "shape") for a in jax.tree.leaves(args)):
+        return jitted.lower(*static, *args)
+    path = _traced_path(jitted, static, args)
+    try:
+        with open(path, "rb") as f:
+            return jax.jit(export.deserialize(bytearray(f.read())).call).lower(*args)
+    except Exception:  # absent, unreadable or from another build: trace it again
+        pass
+    exported = export.export(jitted, platforms=[jax.default_backend()])(*static, *args)
+    try:
+        payload = exported.serialize()
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        partial = f"{path}.{os.getpid()}.{threading.get_ident()}"
+        with open(partial, "wb") as f:
+            f.write(payload)
+        os.replace(partial, path)  # whole or not at all, also when two processes write it
+    except (OSError, ValueError, ImportError):  # read-only cache; a type not registered
+        return jitted.lower(*static, *args)
+    return jax.jit(exported.call).lower(*args)
 
 
 def x64(fn):
@@ -88,7 +166,7 @@ def run(jitted, *args, static=()):
             executable = _EXECUTABLES.get(key)
             if executable is None:
                 start = time.perf_counter()
-                executable = jitted.lower(*static, *args).compile()
+                executable = _lower(jitted, static, args).compile()
                 _COMPILE_SECONDS[0] += time.perf_counter() - start
                 _EXECUTABLES[key] = executable
     return executable(*args)
