@@ -19,7 +19,8 @@ that everything runs: CI uses it and asserts nothing about time):
       W3 also runs 1000 restarts once, for its peak memory.
   W3-cold  what a user waits for: `jaxgrasp synth` on the original knight, 200 restarts, run as
       a process (start to exit, import and loading included) after one warm-up run that fills
-      the persistent compilation cache; the median of --repeats runs. Beside it, W3's in-process
+      the persistent compilation cache (jaxgrasp's bytecode compiled too, as a second run finds
+      it); the median of --repeats runs. Beside it, W3's in-process
       figure (after compilation) is the warm one.
   W4  jg.quality throughput: 100,000 random 7-finger frictionless grasps and 10,000 random
       4-finger frictional (mu 0.2, m 8) grasps on the knight, against a ConvexHull loop.
@@ -381,6 +382,14 @@ def w3_cold(args):
         str(restarts),
         "--quiet",
     ]
+    # A second run finds jaxgrasp's bytecode cached, unless PYTHONDONTWRITEBYTECODE is set (as
+    # on this project's machine, where an editable install then compiles its sources in every
+    # process): compiled here, as the warm-up run would have written it.
+    import compileall
+
+    import jaxgrasp
+
+    compileall.compile_dir(os.path.dirname(jaxgrasp.__file__), quiet=1)
     walls, out = [], ""
     for i in range(1 + max(1, args.repeats)):  # the first fills the persistent cache
         start = time.perf_counter()
