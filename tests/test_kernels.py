@@ -257,3 +257,26 @@ def test_traced_kernels_kept_on_disk_give_the_same_results(knight, tmp_path, mon
 
     monkeypatch.setattr(compilation.export, "export", no_tracing)
     assert same(plain, run()) and sorted(tmp_path.iterdir()) == files
+
+
+def test_a_damaged_traced_kernel_is_traced_again(tmp_path, monkeypatch):
+    """A traced program cut short on disk (a crash while writing) or left by another build is
+    traced again and rewritten, never an error; a folder that cannot be written is no error."""
+    from jaxgrasp._src import alg1, compilation
+
+    def keys():
+        monkeypatch.setattr(compilation, "_EXECUTABLES", {})
+        with jax.enable_x64(True):
+            return np.asarray(alg1.restart_keys(7, 0, 5))
+
+    expected = keys()
+    monkeypatch.setattr(compilation, "_TRACED_FOLDER", [str(tmp_path)])
+    assert np.array_equal(keys(), expected)
+    (path,) = tmp_path.iterdir()
+    whole = path.read_bytes()
+    path.write_bytes(whole[: len(whole) // 2])
+    assert np.array_equal(keys(), expected) and path.read_bytes() == whole
+    blocked = tmp_path / "not-a-folder"
+    blocked.write_text("a file where the folder should be")
+    monkeypatch.setattr(compilation, "_TRACED_FOLDER", [str(blocked)])
+    assert np.array_equal(keys(), expected)
