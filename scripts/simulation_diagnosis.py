@@ -29,6 +29,7 @@ import jaxgrasp as jg
 from jaxgrasp._src import simulate as protocol
 
 MODELS = (jg.ContactModel(4, mu=0.5, cone_edges=8), jg.ContactModel(7))
+FLAT_DEG = 5.0  # the crease-free Ω of the frictionless rows: no angle to a neighbour above it
 
 
 def crease_angles(mesh):
@@ -88,14 +89,16 @@ def balanced_presses(obj, grasp):
 
 
 def held_while_closing(mujoco, obj, scene, grasps, balanced):
-    """(R,) bool: success under simulate's approach, squeeze, hold and pushes, with the object
-    held still (its pose and velocity reset after every step) until the squeeze is done."""
+    """Success (R,) bool under simulate's approach, squeeze, hold and pushes, with the object
+    held still (its pose and velocity reset after every step) until the squeeze is done; and
+    drift (R,) the object's displacement (object units) 0.1 s into the hold, untouched."""
     mj = mujoco.MjModel.from_xml_string(scene.xml)
     data = mujoco.MjData(mj)
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     steps = [int(round(t / protocol.TIMESTEP_S)) for t in protocol.STAGE_S]
     pushes = int(round(protocol.DISTURBANCE_S / protocol.TIMESTEP_S))
-    success = np.zeros(len(grasps), bool)
+    success, drift = np.zeros(len(grasps), bool), np.full(len(grasps), np.nan)
+    drift_step = int(round(0.1 / protocol.TIMESTEP_S))
     for r, g in enumerate(grasps):
         pre, surface, squeezed = scene.pre[r], scene.surface[r], scene.squeezed[r]
         if balanced:
@@ -115,6 +118,8 @@ def held_while_closing(mujoco, obj, scene, grasps, balanced):
                 mujoco.mj_step(mj, data)
                 if hold:
                     data.qpos[:7], data.qvel[:6] = rest, 0.0
+                elif s + 1 == drift_step:
+                    drift[r] = np.linalg.norm(data.qpos[:3] - rest[:3]) / scene.scale
         state = np.empty(mujoco.mj_stateSize(mj, full))
         mujoco.mj_getState(mj, data, state, full)
         pose0, held = data.qpos[:7].copy(), True
@@ -131,7 +136,35 @@ def held_while_closing(mujoco, obj, scene, grasps, balanced):
             turn = protocol._angle(pose0[3:], poses[:, 3:]).max()
             held &= shift < protocol.RELATIVE_SHIFT * scene.diag_m and turn < protocol.TURN_DEG
         success[r] = held
-    return success
+    return success, drift
+
+
+def row(mujoco, obj, model, name, label, grasps, sharp, area):
+    """The table's cells for one set of grasps."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jg.UnitsWarning)
+        scene = protocol.scene_of(obj, grasps, model.mu, "mm", 0.1, 0.02, protocol.SQUEEZE_FORCE_N)
+    normal = collision_normal_angles(mujoco, obj, scene, grasps)
+    cells = [
+        name,
+        f"4 fingers, μ {model.mu:g}" if model.mu else "7 frictionless",
+        label,
+        len(grasps),
+        f"{np.median(sharp[grasps]):.0f}°, {np.mean(sharp[grasps] > 30):.0%}",
+        f"{np.median(area[grasps]) / np.median(area):.2f}",
+        f"{np.nanmedian(normal):.1f}°, {np.nanmean(normal > 20):.0%}",
+    ]
+    if label == "random":
+        return cells + ["", "", "", ""]
+    free = jg.simulate(obj, model, grasps, units="mm").success
+    held, drift = held_while_closing(mujoco, obj, scene, grasps, balanced=False)
+    cells += [f"{free.mean():.0%}", f"{held.mean():.0%}"]
+    if model.mu:  # friction balances what the normal presses do not
+        cells.append("")
+    else:
+        held, drift = held_while_closing(mujoco, obj, scene, grasps, balanced=True)
+        cells.append(f"{held.mean():.0%}")
+    return cells + [f"{np.nanmedian(drift):.3g}"]
 
 
 def main():
@@ -154,6 +187,7 @@ def main():
         "success: free",
         "held while closing",
         "held, presses balanced",
+        "drift 0.1 s after release (median)",
     ]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
@@ -172,34 +206,30 @@ def main():
                     ]
                 ),
             }
+            if not model.mu:  # Ω without the crease triangles: normals the simulator can meet
+                keep = np.flatnonzero(sharp <= FLAT_DEG)
+                flat = jg.GraspObject(
+                    obj.points[keep],
+                    obj.normals[keep],
+                    obj.center,
+                    obj.torque_scale,
+                    obj.source,
+                    obj.center_kind,
+                    mesh=obj.mesh,
+                    normals_kind=obj.normals_kind,
+                )
+                opt = jg.synthesize(flat, model, restarts=restarts, seed=0, strategy="first")
+                label = f"Algorithm 2 (final), Ω: creases ≤ {FLAT_DEG:g}° ({len(keep)} points)"
+                sets[label] = keep[opt.opt.grasps[opt.fc.found]]
             for label, grasps in sets.items():
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", jg.UnitsWarning)
-                    scene = protocol.scene_of(
-                        obj, grasps, model.mu, "mm", 0.1, 0.02, protocol.SQUEEZE_FORCE_N
+                print(
+                    "| "
+                    + " | ".join(
+                        map(str, row(mujoco, obj, model, name, label, grasps, sharp, area))
                     )
-                normal = collision_normal_angles(mujoco, obj, scene, grasps)
-                cells = [
-                    name,
-                    f"4 fingers, μ {model.mu:g}" if model.mu else "7 frictionless",
-                    label,
-                    len(grasps),
-                    f"{np.median(sharp[grasps]):.0f}°, {np.mean(sharp[grasps] > 30):.0%}",
-                    f"{np.median(area[grasps]) / np.median(area):.2f}",
-                    f"{np.nanmedian(normal):.1f}°, {np.nanmean(normal > 20):.0%}",
-                ]
-                if label == "random":
-                    cells += ["", "", ""]
-                else:
-                    free = jg.simulate(obj, model, grasps, units="mm").success
-                    held = held_while_closing(mujoco, obj, scene, grasps, balanced=False)
-                    cells += [f"{free.mean():.0%}", f"{held.mean():.0%}"]
-                    if model.mu:  # friction balances what the normal presses do not
-                        cells.append("")
-                    else:
-                        balanced = held_while_closing(mujoco, obj, scene, grasps, balanced=True)
-                        cells.append(f"{balanced.mean():.0%}")
-                print("| " + " | ".join(map(str, cells)) + " |", flush=True)
+                    + " |",
+                    flush=True,
+                )
     return 0
 
 
