@@ -280,3 +280,21 @@ def test_a_damaged_traced_kernel_is_traced_again(tmp_path, monkeypatch):
     blocked.write_text("a file where the folder should be")
     monkeypatch.setattr(compilation, "_TRACED_FOLDER", [str(blocked)])
     assert np.array_equal(keys(), expected)
+
+
+def test_a_kernel_jax_export_cannot_name_still_runs(tmp_path, monkeypatch):
+    """A NamedTuple jax.export has no name for (not compilation.traced_tree): the kernel is
+    lowered as without the cache, and nothing is written."""
+    import typing
+
+    from jaxgrasp._src import compilation
+
+    class Pair(typing.NamedTuple):
+        low: jax.Array
+        high: jax.Array
+
+    kernel = jax.jit(lambda x: Pair(jnp.min(x), jnp.max(x)))
+    monkeypatch.setattr(compilation, "_TRACED_FOLDER", [str(tmp_path)])
+    out = compilation.run(kernel, jnp.arange(5.0))
+    assert isinstance(out, Pair) and (float(out.low), float(out.high)) == (0.0, 4.0)
+    assert list(tmp_path.iterdir()) == []

@@ -123,16 +123,19 @@ def _lower(jitted, static, args):
             return jax.jit(export.deserialize(bytearray(f.read())).call).lower(*args)
     except Exception:  # absent, unreadable or from another build: trace it again
         pass
-    exported = export.export(jitted, platforms=[jax.default_backend()])(*static, *args)
     try:
+        exported = export.export(jitted, platforms=[jax.default_backend()])(*static, *args)
         payload = exported.serialize()
+    except Exception:  # something jax.export does not take (a type not registered, an effect)
+        return jitted.lower(*static, *args)
+    try:
         os.makedirs(os.path.dirname(path), exist_ok=True)
         partial = f"{path}.{os.getpid()}.{threading.get_ident()}"
         with open(partial, "wb") as f:
             f.write(payload)
         os.replace(partial, path)  # whole or not at all, also when two processes write it
-    except (OSError, ValueError, ImportError):  # read-only cache; a type not registered
-        return jitted.lower(*static, *args)
+    except OSError:  # a read-only cache: this run goes on from the trace in memory
+        pass
     return jax.jit(exported.call).lower(*args)
 
 
