@@ -483,11 +483,10 @@ def w9(args):
     overs = []
     with tempfile.TemporaryDirectory() as cache:
         for _ in range(2):
-            with tempfile.NamedTemporaryFile(suffix=".json") as out:
-                command = [sys.executable, os.path.abspath(__file__), *sys.argv[1:]]
-                command += ["--worker", "W9-once", "--worker-out", out.name]
-                subprocess.run(command, check=True, env=dict(os.environ, JAXGRASP_CACHE=cache))
-                row = json.load(open(out.name))["rows"][0]
+            got = run_worker("W9-once", env=dict(os.environ, JAXGRASP_CACHE=cache))
+            if got is None:
+                raise RuntimeError("a W9 process failed")
+            row = got["rows"][0]
             overs.append(row["over_object_mib"])
     log(
         f"  [W9] N={row['n_points']}: peak over the loaded object {overs[0]:.0f} MiB compiling, "
@@ -933,6 +932,22 @@ def worker(args):
         json.dump({"rows": rows, "scaling": scaling}, f)
 
 
+def run_worker(name, env=None):
+    """Runs workload `name` in a fresh process of this script (this run's arguments, `env` its
+    environment): its {"rows", "scaling"}, or None when it failed."""
+    with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as tmp:
+        path = tmp.name
+    try:
+        command = [sys.executable, os.path.abspath(__file__), *sys.argv[1:]]
+        done = subprocess.run(command + ["--worker", name, "--worker-out", path], env=env)
+        if done.returncode != 0:
+            return None
+        with open(path) as f:
+            return json.load(f)
+    finally:
+        os.unlink(path)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny sizes (CI: it only has to run)")
@@ -973,28 +988,10 @@ def main():
     for name in [part for w in chosen for part in ([w, "W3-scaling"] if w == "W3" else [w])]:
         log(f"{name}: running in a worker process")
         start = time.perf_counter()
-        with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as tmp:
-            path = tmp.name
-        try:
-            done = subprocess.run(
-                [
-                    sys.executable,
-                    os.path.abspath(__file__),
-                    *sys.argv[1:],
-                    "--worker",
-                    name,
-                    "--worker-out",
-                    path,
-                ],
-                check=False,
-            )
-            if done.returncode != 0:
-                failed.append(name)
-                continue
-            with open(path) as f:
-                got = json.load(f)
-        finally:
-            os.unlink(path)
+        got = run_worker(name)
+        if got is None:
+            failed.append(name)
+            continue
         rows += got["rows"]
         scaling += got["scaling"]
         log(f"{name}: done in {time.perf_counter() - start:.1f} s")

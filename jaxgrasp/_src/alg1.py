@@ -118,11 +118,15 @@ def _random_member(key, mask):
     return jnp.argmax(jnp.where(mask, jax.random.uniform(key, mask.shape), -1.0))
 
 
+def _nearest(rows, row):
+    """The index of the row of rows (k, 6) nearest to row (6,)."""
+    return jnp.argmin(jnp.linalg.norm(rows - row, axis=1))
+
+
 def _replace_nearest(base, normal_wrenches, key, candidates):
     """Swaps the contact of S nearest (in wrench space) to a random candidate for it."""
     new = _random_member(key, candidates)
-    gap = jnp.linalg.norm(normal_wrenches[base] - normal_wrenches[new], axis=1)
-    return base.at[jnp.argmin(gap)].set(new)
+    return base.at[_nearest(normal_wrenches[base], normal_wrenches[new])].set(new)
 
 
 class _SimplexState(typing.NamedTuple):
@@ -301,14 +305,10 @@ def _classify_flat_cone(model, surface, normals, u, base):
     return _by_point_blocks(classify, model, surface, base)
 
 
+# _replace_nearest in two calls, for the host loop of the general case: the mean wrenches it
+# compares are computed there for S and the new point only, not held for all N points.
 _random_member_jit = jax.jit(_random_member)
-
-
-@jax.jit
-def _nearest_jit(rows, row):
-    """The index of the row of rows (k, 6) nearest to row (6,): _replace_nearest's choice, from
-    the mean wrenches of S and of the new point only."""
-    return jnp.argmin(jnp.linalg.norm(rows - row, axis=1))
+_nearest_jit = jax.jit(_nearest)
 
 
 _initial_jit = jax.jit(
@@ -377,8 +377,7 @@ def _cone_search(obj, model, surface, key, size, mode, max_iter):
             return base, c2, iteration, EXHAUSTED
         if iteration >= max_iter:
             return base, c2, iteration, MAX_ITER
-        # _replace_nearest, with the mean wrenches of S and of the new point computed here
-        # (the rows of the table's mean, bit for bit) rather than held for all N points.
+        # _replace_nearest: the mean wrenches are the table's rows' means, bit for bit
         new = int(
             compilation.run(
                 _random_member_jit,
@@ -398,10 +397,10 @@ def fc_possible(obj, model) -> bool:
 
     Any FC grasp needs it. True exactly when the wrenches span R^6 and strictly positive weights
     balance them (_balanced). The hull of a subset lies inside the hull of all, so the LP first
-    runs on the support points of a few hundred fixed directions (hull vertices that surround
-    the origin when anything does), and on every wrench only when that small LP says no. Both
-    passes over the wrenches go block by block (contact.wrench_blocks): the table of all of
-    them is built only for that last LP.
+    runs on the support points of SUPPORT_DIRECTIONS fixed directions (hull vertices that surround
+    the origin when anything does), and on every wrench only when that small LP says no. The
+    rank test and the support points come from one pass over the wrenches, block by block
+    (contact.wrench_blocks): the table of all of them is built only for that last LP.
     """
     spans, support = _rank_and_support(obj, model, _SUPPORT_DIRECTIONS)
     if not spans:

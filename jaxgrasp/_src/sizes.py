@@ -20,9 +20,9 @@ POINT_ALIGN = 128
 # products against hundreds of facets never exist for all points at once.
 CLASSIFY_BLOCK = 64
 
-# Passes over every wrench on the host (the feasibility check, the contacts' mean wrenches):
-# points per block, so that the (N, m, 6) table of all of them is never built (127 MB at 330k
-# points and 8 cone edges; a block of 4,096 is 1.5 MB).
+# Passes over every wrench on the host (Algorithm 1's feasibility check): points per block, so
+# that the (N, m, 6) table of all of them is never built (127 MB at 330k points and 8 cone
+# edges; a block of 4,096 is 1.5 MB).
 WRENCH_BLOCK = 1 << 12
 
 # Algorithm 1's feasibility check: directions whose support points make the small LP tried first.
