@@ -144,14 +144,21 @@ def test_optimize_passes_missing_rows_through(knight):
     + [("box", 4, 0.5, "best")],
 )
 def test_frictional_pruning_changes_no_path(request, name, fingers, mu, monkeypatch, strategy):
-    """The cutting planes from losing candidates and the bounds over subsets of the directions
-    (the three-finger NumPy prefilter, the kernel's first pass) only save time: without them (every
-    candidate's bound over every direction, and an exact hull for every candidate within it)
+    """The cutting planes from losing candidates, the bounds over subsets of the directions
+    (the three-finger NumPy prefilter, the kernel's first pass) and computing full bounds only
+    as the search reaches them only save time: without them (every candidate's bound over every
+    direction, all of them sorted up front, and an exact hull for every candidate within it)
     the optimiser takes the same swaps to the same qualities. The box's mirror-image
     candidates tie exactly, and the pruning changes which of them is tried first: "best" still
     takes the same one (the lowest point index within TIE_RTOL); "first" orders by bound, which
     the pruning leaves exact."""
     from jaxgrasp._src import alg2_hull, sizes
+
+    def sorted_up_front(rows, ceilings, exact, n_cols):
+        bounds = exact(rows).ravel()
+        flat = (rows[:, None] * n_cols + np.arange(n_cols)).ravel()
+        for i in np.lexsort((flat, -bounds)):
+            yield int(flat[i]), float(bounds[i])
 
     obj = request.getfixturevalue(name)
     model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
@@ -160,6 +167,7 @@ def test_frictional_pruning_changes_no_path(request, name, fingers, mu, monkeypa
     monkeypatch.setattr(alg2_hull._Cuts, "add", lambda self, equations, best_q: None)
     monkeypatch.setattr(alg2_hull, "PREFILTER_DIRECTIONS", 1 << 20)
     monkeypatch.setattr(alg2_hull, "BOUND_FIRST_PASS", 1 << 20)
+    monkeypatch.setattr(alg2_hull, "in_bound_order", sorted_up_front)
     plain = jg.optimize(obj, model, start, strategy=strategy, max_iter=3)
     assert sizes.PREFILTER_DIRECTIONS > 0
     assert np.array_equal(pruned.grasps, plain.grasps)

@@ -3,7 +3,7 @@
 Frictionless: `alg2.swap_qualities` (every swap of a simplex at once) against a Qhull hull of each
 swapped simplex. Frictional: `alg2_hull.candidate_bounds` against the support-function bound
 computed directly, and against Qhull (a bound must never be below the quality), and
-`alg2_hull._descending` against NumPy's stable argsort.
+`alg2_hull.in_bound_order` against NumPy's stable argsort.
 """
 
 import jax
@@ -84,7 +84,7 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(knight, 
             directions = alg2_hull._directions(table, grasp, facet_contacts, current)
             full = _support_bound(table[grasp], table[candidates], facet_contacts, directions)
             for threshold in (quality, 1.3 * quality):
-                bounds = alg2_hull.candidate_bounds(
+                rows, ceilings, exact = alg2_hull.candidate_bounds(
                     table_j,
                     table[grasp],
                     candidates,
@@ -93,10 +93,13 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(knight, 
                     directions,
                     threshold,
                 )
-                above = full > threshold
-                assert above.sum() > 10
-                np.testing.assert_allclose(bounds[above], full[above], rtol=1e-12)
-                assert np.all(bounds[~above] <= threshold)
+                above = np.max(full, axis=1) > threshold
+                assert above.sum() > 10 and set(np.flatnonzero(above)) <= set(rows.tolist())
+                # every candidate left out is at or below threshold; the ceilings are above
+                left_out = np.setdiff1d(np.arange(len(candidates)), rows)
+                assert np.all(full[left_out] <= threshold * (1 + 1e-12))
+                assert np.all(ceilings >= full[rows] - 1e-12)
+                np.testing.assert_allclose(exact(rows), full[rows], rtol=1e-12, atol=1e-15)
             # A valid bound: no candidate's quality is above it (the highest bounds, which the
             # optimiser tries, and some at random).
             flat = np.concatenate(
@@ -112,13 +115,34 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(knight, 
 
 
 @pytest.mark.parametrize("shape", [(7, 3), (400, 4), (3000, 2)])
-def test_descending_is_a_stable_argsort(shape):
+def test_in_bound_order_is_a_stable_argsort_made_lazily(shape):
+    """The candidates come in the order of NumPy's stable argsort of their exact bounds (ties,
+    many here, in index order), and a search that stops early has made few rows exact."""
     rng = np.random.default_rng(shape[0])
+    n_rows, n_cols = shape
     bounds = rng.integers(0, 50, shape).astype(float) / 7  # many exact ties
-    np.testing.assert_array_equal(
-        np.fromiter(alg2_hull._descending(bounds), int),
-        np.argsort(-bounds, axis=None, kind="stable"),
-    )
+    ceilings = bounds + rng.integers(0, 20, shape) / 7 * (rng.random(shape) < 0.7)
+    made = []
+
+    def exact(rows):
+        made.extend(rows.tolist())
+        return bounds[rows]
+
+    rows = np.arange(n_rows)
+    got = list(alg2_hull.in_bound_order(rows, ceilings, exact, n_cols))
+    want = np.argsort(-bounds, axis=None, kind="stable")
+    np.testing.assert_array_equal([flat for flat, _ in got], want)
+    np.testing.assert_array_equal([b for _, b in got], bounds.ravel()[want])
+    assert sorted(made) == list(range(n_rows))  # each row made exact once
+    made.clear()
+    first = next(alg2_hull.in_bound_order(rows, ceilings, exact, n_cols))
+    assert first == got[0]
+    assert len(made) < n_rows or n_rows <= 128
+    # rows given in another order, with a subset: the same order of that subset
+    subset = rng.permutation(n_rows)[: max(1, n_rows // 2)]
+    got = [f for f, _ in alg2_hull.in_bound_order(subset, ceilings[subset], exact, n_cols)]
+    keep = np.isin(want // n_cols, subset)
+    np.testing.assert_array_equal(got, want[keep])
 
 
 def test_cut_bounds_are_the_direct_bound_over_every_direction_held():
@@ -138,9 +162,9 @@ def test_cut_bounds_are_the_direct_bound_over_every_direction_held():
         )
 
     cuts.add(facets(40), 0.5)
-    order = iter(rng.permutation(300 * len(facet_contacts)))
+    order = ((int(f), 0.0) for f in rng.permutation(300 * len(facet_contacts)))
     checked = 0
-    for i, (flat, cut) in enumerate(
+    for i, ((flat, _), cut) in enumerate(
         alg2_hull._cut_bounds(order, len(facet_contacts), cuts, candidate_wrenches)
     ):
         if i % 37 == 5:

@@ -3,9 +3,11 @@
 A candidate (replace contact j of F_Q by point c) changes m wrenches at once, so its hull must
 be recomputed. A cheap bound prunes most of them: the largest ball of CH(W) fits under every
 supporting hyperplane, so Q(W) <= h_W(u) = max_{w in W} u·w for any unit u. With each point's
-support on about 900 directions computed in a jitted kernel, a candidate's bound is
+support on about 1,000 directions computed in a jitted kernel, a candidate's bound is
 min_u max(h_rest_j(u), h_c(u)). Candidates are tried in order of their bound, and Qhull runs only
-while a bound can still beat the best exact quality found. The facets of each losing candidate
+while a bound can still beat the best exact quality found. Bounds over a few dozen directions
+first rule out most candidates, and the full bound of the others is computed only as the search
+reaches them. The facets of each losing candidate
 near the origin tighten the bounds of the next ones (cutting planes); that changes no swap taken.
 
 Three fingers are special: the two contacts left when one is replaced span only a hyperplane H0
@@ -15,6 +17,7 @@ H0 to give force closure at all. Those two directions join the bound's.
 
 from __future__ import annotations
 
+import heapq
 import itertools
 
 import jax
@@ -29,10 +32,18 @@ from jaxgrasp._src.sizes import (
     BOUND_FIRST_PASS,
     CUT_BLOCK,
     CUTS_PER_HULL,
+    DECIDING_SAMPLE,
     PREFILTER_DIRECTIONS,
     bucket,
 )
-from jaxgrasp._src.tolerances import CLASSIFY_TOL, CUT_RTOL, IMPROVE_RTOL, RANK_RTOL, TIE_RTOL
+from jaxgrasp._src.tolerances import (
+    BOUND_SLACK,
+    CLASSIFY_TOL,
+    CUT_RTOL,
+    IMPROVE_RTOL,
+    RANK_RTOL,
+    TIE_RTOL,
+)
 
 
 def _rest_directions(wrenches):
@@ -88,11 +99,11 @@ def _bounds_kernel(table, candidates, directions, rest):
     """Upper bounds on candidate qualities, min_u max(rest_j(u), h_c(u)).
 
     Args:
-      table: (N, m, 6) wrenches; candidates: (BOUND_CALL,) point indices.
+      table: (N, m, 6) wrenches; candidates: (C,) point indices, C a multiple of BOUND_BLOCK.
       directions: (U, 6) unit directions; rest: (J, U) support of the grasp without contact j.
     Returns:
-      (BOUND_CALL, J) bounds. Blocks of candidates keep the (C, m, U) products out of memory
-      (for thousands of candidates and directions they would take a large share of memory).
+      (C, J) bounds. Blocks of candidates keep the (C, m, U) products out of memory (for
+      thousands of candidates and directions they would take a large share of memory).
     """
 
     def block(idx):
@@ -102,26 +113,55 @@ def _bounds_kernel(table, candidates, directions, rest):
     return jax.lax.map(block, candidates.reshape(-1, BOUND_BLOCK)).reshape(-1, rest.shape[0])
 
 
-def _kernel_bounds(table_j, candidates, directions, rest, fingers):
+def _kernel_bounds(table_j, candidates, directions, rest, fingers, call=BOUND_CALL):
     """_bounds_kernel over any number of candidates and directions, (C, J) as NumPy.
 
     Padding by repetition changes no min or max, and keeps the compiled shapes few: U to a
-    power of two, J to the number of fingers, the candidates to whole calls."""
-    n_rest, u = len(rest), bucket(max(len(directions), 128))
+    power of two, J to the number of fingers, the candidates to a power of two up to `call`
+    per call (each call costs about 0.15 ms besides its work)."""
+    n_rest, u = len(rest), bucket(max(len(directions), 32))
     padded = jnp.asarray(np.resize(directions, (u, 6)))
     rest = jnp.asarray(np.resize(np.resize(rest.T, (u, n_rest)).T, (fingers, u)))
-    c = -(-len(candidates) // BOUND_CALL) * BOUND_CALL
-    calls = np.resize(candidates, c).reshape(-1, BOUND_CALL)
+    call = min(call, max(BOUND_BLOCK, bucket(len(candidates))))
+    calls = np.resize(candidates, -(-len(candidates) // call) * call).reshape(-1, call)
     out = [
         compilation.run(_bounds_kernel, table_j, jnp.asarray(idx), padded, rest) for idx in calls
     ]
     return np.concatenate([np.asarray(o) for o in out])[: len(candidates), :n_rest]
 
 
+def _deciding_directions(candidate_wrenches, directions, rest, count):
+    """The `count` directions that most often give the bound (are the argmin) for a sample of
+    DECIDING_SAMPLE candidates, evenly spread, in index order.
+
+    Where the bound is decided varies little between candidates beyond one facet: on the YCB
+    drill with four fingers, 64 directions so chosen leave a few hundred candidates whose
+    bound over them reaches the exact top bound; the 256 of least rest support (the choice
+    before) left thousands.
+    """
+    pick = np.linspace(0, len(candidate_wrenches) - 1, DECIDING_SAMPLE).astype(np.int64)
+    support = np.max(candidate_wrenches[pick] @ directions.T, axis=1)  # (S, U)
+    deciding = np.argmin(np.maximum(rest[None], support[:, None]), axis=-1)  # (S, J)
+    counts = np.bincount(deciding.ravel(), minlength=len(directions))
+    return np.sort(np.argsort(-counts, kind="stable")[:count])
+
+
 def candidate_bounds(
     table_j, own, candidates, candidate_wrenches, facet_contacts, directions, threshold
 ):
-    """Upper bounds on candidate qualities, exact wherever they exceed `threshold`.
+    """The candidates that may beat `threshold`, upper bounds on their bounds, and the means
+    to make those exact.
+
+    The bound on the quality of the grasp with contact facet_contacts[j] replaced by
+    candidates[c] is min_u max(rest_j(u), h_c(u)) over every direction (the "exact" bound; the
+    search tries candidates in its order). Any subset of the directions gives an upper bound
+    on it, so cheap passes over a few put most candidates at or below threshold: with three
+    fingers, each column's PREFILTER_DIRECTIONS of least rest support (the rests' ±u0 among
+    them) in NumPy for every candidate; then, where enough are left, BOUND_FIRST_PASS
+    deciding directions (`_deciding_directions`) in the kernel. The exact bounds of the rest
+    are computed only as the search reaches them (`in_bound_order`): "first" usually stops
+    within a few of thousands. (With four fingers the prefilter kept 95% of the knight's
+    candidates, and cost W6 5%.)
 
     Args:
       table_j: (N, m, 6) wrenches, a JAX array; own: (n, m, 6) the grasp's wrenches;
@@ -129,34 +169,63 @@ def candidate_bounds(
       (J,) positions in the grasp that may be replaced; directions: (U, 6) unit; threshold:
       the quality a candidate must beat.
     Returns:
-      (C, J) bound on the quality of the grasp with contact facet_contacts[j] replaced by
-      candidates[c]: min over all directions where that is above threshold, else some value
-      at or below threshold (such a candidate can never win, and the caller never looks at it).
-
-    Any subset of the directions gives an upper bound too, so two cheap passes over the nearest
-    directions (least rest_j(u), where a candidate must reach furthest) put most candidates at
-    or below threshold first: with three fingers, each column's PREFILTER_DIRECTIONS nearest (the
-    rests' ±u0 among them) in NumPy for every candidate; then BOUND_FIRST_PASS in the kernel for
-    the rows left; the few rows still above threshold are redone over all directions, exactly.
-    (With four fingers the prefilter kept 95% of the knight's candidates, and cost W6 5%.)
+      (rows, ceilings, exact): rows (P,) indices into candidates; ceilings (P, J) upper bounds
+      on their exact bounds (inf where nothing was computed); exact(rows) -> (len(rows), J)
+      the exact bounds. Every candidate not in rows has every exact bound at or below
+      threshold: it can never win.
     """
     rest = _rest_support(own, directions, facet_contacts)
-    nearest = np.argsort(np.min(rest, axis=0), kind="stable")
+
+    def over(near, call=BOUND_CALL):
+        return lambda rows: _kernel_bounds(
+            table_j, candidates[rows], directions[near], rest[:, near], len(own), call
+        )
+
     bounds = np.full((len(candidates), len(facet_contacts)), np.inf)
     if len(own) == 3:  # the rests are two contacts, with support 0 along their ±u0
         # each replaceable contact's own nearest directions, so that every column is constrained
         few = np.unique(np.argsort(rest, axis=1, kind="stable")[:, :PREFILTER_DIRECTIONS])
         support = np.max(candidate_wrenches @ directions[few].T, axis=1)  # (C, K)
         bounds = np.min(np.maximum(rest[None, :, few], support[:, None, :]), axis=-1)
-    for near in (nearest[:BOUND_FIRST_PASS], nearest):
-        rows = np.flatnonzero(np.max(bounds, axis=1) > threshold)
-        if len(rows):
-            bounds[rows] = _kernel_bounds(
-                table_j, candidates[rows], directions[near], rest[:, near], len(own)
-            )
-        if len(near) == len(directions):
-            break
-    return bounds
+    rows = np.flatnonzero(np.max(bounds, axis=1) > threshold)
+    if len(rows) > 2 * BOUND_BLOCK and len(directions) > 2 * BOUND_FIRST_PASS:
+        deciding = _deciding_directions(
+            candidate_wrenches[rows], directions, rest, BOUND_FIRST_PASS
+        )
+        bounds[rows] = over(deciding)(rows)
+        rows = rows[np.max(bounds[rows], axis=1) > threshold]
+    return rows, bounds[rows], over(np.arange(len(directions)), BOUND_BLOCK)
+
+
+def in_bound_order(rows, ceilings, exact, n_cols):
+    """Yields (flat index, bound), flat = row * n_cols + j, in descending order of the exact
+    bounds of `rows` (ties in index order, as np.argsort(-bounds, kind="stable")), computing
+    them only when their ceilings could reach the top.
+
+    Args:
+      rows: (P,) row indices; ceilings: (P, J) upper bounds on their exact bounds, to
+        BOUND_SLACK (exact() comes from another compiled kernel than the ceilings, so they may
+        differ in the last bit); exact(rows) -> (len(rows), J).
+
+    Rows are made exact BOUND_BLOCK at a time in order of their highest ceiling, while that
+    ceiling is within BOUND_SLACK of the highest exact bound not yet yielded: a row below it
+    can hold nothing that comes earlier.
+    """
+    highest = np.max(ceilings, axis=1) if len(rows) else np.zeros(0)
+    order = np.argsort(-highest, kind="stable")
+    pool, highest = rows[order], highest[order]
+    made, heap = 0, []  # heap: (-bound, flat) of the rows made exact
+    while True:
+        while made < len(pool) and (not heap or highest[made] + BOUND_SLACK >= -heap[0][0]):
+            chunk = pool[made : made + BOUND_BLOCK]
+            flats = chunk[:, None] * n_cols + np.arange(n_cols)
+            heap.extend(zip((-exact(chunk)).ravel().tolist(), flats.ravel().tolist()))
+            heapq.heapify(heap)
+            made += len(chunk)
+        if not heap:
+            return
+        bound, flat = heapq.heappop(heap)
+        yield flat, -bound
 
 
 class _Cuts:
@@ -198,15 +267,17 @@ class _Cuts:
 
 
 def _cut_bounds(order, n_cols, cuts, candidate_wrenches):
-    """Yields (flat index, cut()) in `order`: cut() is the candidate's cut bound over every
-    direction `cuts` holds when it is called. The bounds are computed for a block of candidates
-    at a time (8 first, as the loop often stops there, doubling to CUT_BLOCK), and brought up
-    to date with the directions added since, only for the candidates not yet yielded."""
+    """Yields ((flat index, bound), cut()) for the pairs of `order`: cut() is the candidate's
+    cut bound over every direction `cuts` holds when it is called. The cut bounds are computed
+    for a block of candidates at a time (8 first, as the loop often stops there, doubling to
+    CUT_BLOCK), and brought up to date with the directions added since, only for the
+    candidates not yet yielded."""
     size = 8
     while True:
-        block = np.fromiter(itertools.islice(order, size), dtype=np.int64)
-        if len(block) == 0:
+        items = list(itertools.islice(order, size))
+        if not items:
             return
+        block = np.array([flat for flat, _ in items], dtype=np.int64)
         size = min(2 * size, CUT_BLOCK)
         c, cols = np.divmod(block, n_cols)
         wrenches = candidate_wrenches[c]
@@ -221,19 +292,7 @@ def _cut_bounds(order, n_cols, cuts, candidate_wrenches):
                     seen = len(cuts.directions)
                 return values[i]
 
-            yield block[i], cut
-
-
-def _descending(bounds):
-    """Flat indices of bounds in the order of np.argsort(-bounds, kind="stable"), lazily: the
-    loop usually stops within the first few dozen of thousands, so the largest are sorted
-    first and the rest only if it gets that far."""
-    flat = bounds.ravel()
-    head = min(len(flat), 256)
-    level = np.partition(flat, len(flat) - head)[len(flat) - head]  # the head-th largest
-    for part in (flat >= level, flat < level):  # ties stay in index order
-        idx = np.flatnonzero(part)
-        yield from idx[np.argsort(-flat[idx], kind="stable")]
+            yield items[i], cut
 
 
 def hull_optimize(table, grasp, first, max_iter, table_j=None):
@@ -265,18 +324,18 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
         directions = _directions(table, grasp, facet_contacts, current, rest_hulls)
         own, candidate_wrenches = table[grasp], table[candidates]
         threshold = quality * (1 + IMPROVE_RTOL)
-        bounds = candidate_bounds(
+        rows, ceilings, exact = candidate_bounds(
             table_j, own, candidates, candidate_wrenches, facet_contacts, directions, threshold
         )
+        order = in_bound_order(rows, ceilings, exact, len(facet_contacts))
         best_q, tied = threshold, []  # tied: (point, slot, q, grasp, hull) near best_q
         cuts = _Cuts(own, facet_contacts)
-        for flat, cut in _cut_bounds(
-            _descending(bounds), len(facet_contacts), cuts, candidate_wrenches
-        ):
+        for (flat, bound), cut in _cut_bounds(order, len(facet_contacts), cuts, candidate_wrenches):
             c, col = divmod(int(flat), len(facet_contacts))
-            bound = bounds[c, col]
-            if (bound < best_q * (1 - 2 * TIE_RTOL)) if tied else (bound <= best_q):
-                break  # no remaining bound can win, or tie
+            if bound <= threshold or (
+                (bound < best_q * (1 - 2 * TIE_RTOL)) if tied else (bound <= best_q)
+            ):
+                break  # no remaining bound can improve, win, or tie
             if cut() <= best_q * (1 - CUT_RTOL):
                 continue  # a facet of an earlier candidate rules it out
             trial = grasp.copy()

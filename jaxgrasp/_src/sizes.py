@@ -32,12 +32,15 @@ SUPPORT_DIRECTIONS = 64
 MASK_BUDGET = 1 << 26
 
 # Frictional Algorithm 2 bounds: candidates per step of the kernel (its (block, edges, directions)
-# products stay small), candidates per call (one compiled shape), the directions of the kernel's
-# first, cheap pass, and, per replaceable contact, those of the NumPy prefilter before it (three
-# fingers: the rests' ±u0 among them, which most candidates do not straddle).
+# products stay small; also the rows made exact at a time as the search reaches them), the most
+# candidates per call (fewer calls: each costs about 0.15 ms besides its work), the directions of
+# the kernel's first, cheap pass, the candidates whose deciding directions choose them, and, per
+# replaceable contact, the directions of the NumPy prefilter before it (three fingers: the rests'
+# ±u0 among them, which most candidates do not straddle).
 BOUND_BLOCK = 128
-BOUND_CALL = 512
-BOUND_FIRST_PASS = 256
+BOUND_CALL = 4096
+BOUND_FIRST_PASS = 64
+DECIDING_SAMPLE = 64
 PREFILTER_DIRECTIONS = 4
 
 # Frictional Algorithm 2, cutting planes: candidates whose cut bounds are computed in one product,

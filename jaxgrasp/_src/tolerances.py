@@ -29,6 +29,11 @@ TIE_RTOL = 1e-13
 # amount gets no hull: far outside rounding, and far above TIE_RTOL, so no tie is cut.
 CUT_RTOL = 1e-8
 
+# Frictional Algorithm 2 makes a candidate's bound exact (over every direction) only when its
+# upper bound from fewer directions is within this of the best bound left: the two come from
+# different compiled kernels, which may round a support differently in the last bit (1e-16).
+BOUND_SLACK = 1e-12
+
 # A facet of an unmerged Qhull hull is a supporting hyperplane when no point lies further than
 # this outside it (Qhull's own merged hulls measure about 1e-15 here).
 SUPPORT_TOL = 1e-12
