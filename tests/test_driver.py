@@ -154,11 +154,12 @@ def test_frictional_pruning_changes_no_path(request, name, fingers, mu, monkeypa
     the pruning leaves exact."""
     from jaxgrasp._src import alg2_hull, sizes
 
-    def sorted_up_front(rows, ceilings, exact, n_cols):
+    def sorted_up_front(rows, ceilings, exact, n_cols, floor):
         bounds = exact(rows).ravel()
         flat = (rows[:, None] * n_cols + np.arange(n_cols)).ravel()
         for i in np.lexsort((flat, -bounds)):
-            yield int(flat[i]), float(bounds[i])
+            if bounds[i] > floor:
+                yield int(flat[i]), float(bounds[i])
 
     obj = request.getfixturevalue(name)
     model = jg.ContactModel(fingers, mu=mu, cone_edges=8)

@@ -117,7 +117,8 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(knight, 
 @pytest.mark.parametrize("shape", [(7, 3), (400, 4), (3000, 2)])
 def test_in_bound_order_is_a_stable_argsort_made_lazily(shape):
     """The candidates come in the order of NumPy's stable argsort of their exact bounds (ties,
-    many here, in index order), and a search that stops early has made few rows exact."""
+    many here, in index order), those at or below the floor never, and a search that stops
+    early has made few rows exact."""
     rng = np.random.default_rng(shape[0])
     n_rows, n_cols = shape
     bounds = rng.integers(0, 50, shape).astype(float) / 7  # many exact ties
@@ -128,21 +129,24 @@ def test_in_bound_order_is_a_stable_argsort_made_lazily(shape):
         made.extend(rows.tolist())
         return bounds[rows]
 
+    def order(rows, floor):
+        return list(alg2_hull.in_bound_order(rows, ceilings[rows], exact, n_cols, floor))
+
     rows = np.arange(n_rows)
-    got = list(alg2_hull.in_bound_order(rows, ceilings, exact, n_cols))
     want = np.argsort(-bounds, axis=None, kind="stable")
+    got = order(rows, -np.inf)
     np.testing.assert_array_equal([flat for flat, _ in got], want)
     np.testing.assert_array_equal([b for _, b in got], bounds.ravel()[want])
     assert sorted(made) == list(range(n_rows))  # each row made exact once
     made.clear()
-    first = next(alg2_hull.in_bound_order(rows, ceilings, exact, n_cols))
+    first = next(alg2_hull.in_bound_order(rows, ceilings, exact, n_cols, -np.inf))
     assert first == got[0]
     assert len(made) < n_rows or n_rows <= 128
-    # rows given in another order, with a subset: the same order of that subset
+    # a floor, and rows given in another order, a subset: the same order of what is left
+    floor = np.median(bounds)
     subset = rng.permutation(n_rows)[: max(1, n_rows // 2)]
-    got = [f for f, _ in alg2_hull.in_bound_order(subset, ceilings[subset], exact, n_cols)]
-    keep = np.isin(want // n_cols, subset)
-    np.testing.assert_array_equal(got, want[keep])
+    keep = np.isin(want // n_cols, subset) & (bounds.ravel()[want] > floor)
+    np.testing.assert_array_equal([f for f, _ in order(subset, floor)], want[keep])
 
 
 def test_cut_bounds_are_the_direct_bound_over_every_direction_held():

@@ -120,13 +120,12 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers, call=BOUND_CA
     power of two, J to the number of fingers, the candidates to a power of two up to `call`
     per call (each call costs about 0.15 ms besides its work)."""
     n_rest, u = len(rest), bucket(max(len(directions), 32))
-    padded = jnp.asarray(np.resize(directions, (u, 6)))
-    rest = jnp.asarray(np.resize(np.resize(rest.T, (u, n_rest)).T, (fingers, u)))
+    padded = np.resize(directions, (u, 6))
+    rest = np.resize(np.resize(rest.T, (u, n_rest)).T, (fingers, u))
     call = min(call, max(BOUND_BLOCK, bucket(len(candidates))))
     calls = np.resize(candidates, -(-len(candidates) // call) * call).reshape(-1, call)
-    out = [
-        compilation.run(_bounds_kernel, table_j, jnp.asarray(idx), padded, rest) for idx in calls
-    ]
+    # NumPy arguments: the executable takes them faster than jnp.asarray makes them (0.25 ms)
+    out = [compilation.run(_bounds_kernel, table_j, idx, padded, rest) for idx in calls]
     return np.concatenate([np.asarray(o) for o in out])[: len(candidates), :n_rest]
 
 
@@ -197,34 +196,47 @@ def candidate_bounds(
     return rows, bounds[rows], over(np.arange(len(directions)), BOUND_BLOCK)
 
 
-def in_bound_order(rows, ceilings, exact, n_cols):
+def in_bound_order(rows, ceilings, exact, n_cols, floor):
     """Yields (flat index, bound), flat = row * n_cols + j, in descending order of the exact
-    bounds of `rows` (ties in index order, as np.argsort(-bounds, kind="stable")), computing
-    them only when their ceilings could reach the top.
+    bounds of `rows` above `floor` (ties in index order, as np.argsort(-bounds, kind="stable")),
+    computing them only when their ceilings could reach the top.
 
     Args:
       rows: (P,) row indices; ceilings: (P, J) upper bounds on their exact bounds, to
         BOUND_SLACK (exact() comes from another compiled kernel than the ceilings, so they may
-        differ in the last bit); exact(rows) -> (len(rows), J).
+        differ in the last bit); exact(rows) -> (len(rows), J); floor: bounds at or below it
+        are never yielded.
 
     Rows are made exact BOUND_BLOCK at a time in order of their highest ceiling, while that
     ceiling is within BOUND_SLACK of the highest exact bound not yet yielded: a row below it
-    can hold nothing that comes earlier.
+    can hold nothing that comes earlier. Each block is sorted once; a heap holds the head of
+    each block.
     """
     highest = np.max(ceilings, axis=1) if len(rows) else np.zeros(0)
     order = np.argsort(-highest, kind="stable")
     pool, highest = rows[order], highest[order]
-    made, heap = 0, []  # heap: (-bound, flat) of the rows made exact
+    made, blocks, heap = 0, [], []  # heap: (-bound, flat, block, position) of each block's head
     while True:
-        while made < len(pool) and (not heap or highest[made] + BOUND_SLACK >= -heap[0][0]):
-            chunk = pool[made : made + BOUND_BLOCK]
-            flats = chunk[:, None] * n_cols + np.arange(n_cols)
-            heap.extend(zip((-exact(chunk)).ravel().tolist(), flats.ravel().tolist()))
-            heapq.heapify(heap)
-            made += len(chunk)
+        while (
+            made < len(pool)
+            and highest[made] + BOUND_SLACK > floor
+            and (not heap or highest[made] + BOUND_SLACK >= -heap[0][0])
+        ):
+            block = pool[made : made + BOUND_BLOCK]
+            made += len(block)
+            bounds = exact(block).ravel()
+            flats = (block[:, None] * n_cols + np.arange(n_cols)).ravel()
+            keep = bounds > floor
+            bounds, flats = bounds[keep], flats[keep]
+            if len(bounds):
+                by = np.lexsort((flats, -bounds))
+                blocks.append((bounds[by].tolist(), flats[by].tolist()))
+                heapq.heappush(heap, (-blocks[-1][0][0], blocks[-1][1][0], len(blocks) - 1, 0))
         if not heap:
             return
-        bound, flat = heapq.heappop(heap)
+        bound, flat, k, i = heapq.heappop(heap)
+        if i + 1 < len(blocks[k][0]):
+            heapq.heappush(heap, (-blocks[k][0][i + 1], blocks[k][1][i + 1], k, i + 1))
         yield flat, -bound
 
 
@@ -327,15 +339,14 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
         rows, ceilings, exact = candidate_bounds(
             table_j, own, candidates, candidate_wrenches, facet_contacts, directions, threshold
         )
-        order = in_bound_order(rows, ceilings, exact, len(facet_contacts))
+        order = in_bound_order(rows, ceilings, exact, len(facet_contacts), threshold)
         best_q, tied = threshold, []  # tied: (point, slot, q, grasp, hull) near best_q
         cuts = _Cuts(own, facet_contacts)
         for (flat, bound), cut in _cut_bounds(order, len(facet_contacts), cuts, candidate_wrenches):
             c, col = divmod(int(flat), len(facet_contacts))
-            if bound <= threshold or (
-                (bound < best_q * (1 - 2 * TIE_RTOL)) if tied else (bound <= best_q)
-            ):
-                break  # no remaining bound can improve, win, or tie
+            # (every bound is above threshold: a candidate that cannot improve never ties)
+            if (bound < best_q * (1 - 2 * TIE_RTOL)) if tied else (bound <= best_q):
+                break  # no remaining bound can win, or tie
             if cut() <= best_q * (1 - CUT_RTOL):
                 continue  # a facet of an earlier candidate rules it out
             trial = grasp.copy()
