@@ -182,8 +182,9 @@ def test_wrench_rows_and_blocks_are_the_table_bit_for_bit(knight, model):
     ],
 )
 def test_feasibility_pass_in_blocks_is_the_whole_tables(make, model, monkeypatch):
-    """The one pass of the feasibility check, in blocks of 777 points: the same rank decision
-    as an SVD of every wrench, and the same support wrenches as an argmax over all of them."""
+    """The feasibility check's pass, in blocks of 777 points: the same rank decision as an SVD
+    of every wrench (the knight and box by the support points' certificate, the torque-free
+    sphere by the blockwise QR), and the same support wrenches as an argmax over all of them."""
     import functools
 
     from jaxgrasp._src import alg1, contact, hull
@@ -195,3 +196,15 @@ def test_feasibility_pass_in_blocks_is_the_whole_tables(make, model, monkeypatch
     spans, support = alg1._rank_and_support(obj, model, directions)
     assert spans == (hull.rank(flat) == 6)
     assert np.array_equal(support, flat[np.unique(np.argmax(directions @ flat.T, axis=1))])
+
+
+def test_rank_decision_without_a_certificate_from_the_support_points(knight):
+    """Too few support points to certify the rank (one direction, one point): the second pass,
+    a blockwise QR of every wrench, decides, as an SVD of all of them does."""
+    from jaxgrasp._src import alg1, contact, hull
+
+    model = jg.ContactModel(4, mu=0.2)
+    flat = contact.object_wrenches(knight, model).reshape(-1, 6)
+    spans, support = alg1._rank_and_support(knight, model, np.eye(6)[:1])
+    assert len(support) == 1
+    assert spans == (hull.rank(flat) == 6) and spans

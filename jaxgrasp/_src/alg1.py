@@ -42,7 +42,7 @@ from jaxgrasp._src.sizes import (
     bucket,
     pad_points,
 )
-from jaxgrasp._src.tolerances import CLASSIFY_TOL
+from jaxgrasp._src.tolerances import CLASSIFY_TOL, RANK_RTOL
 
 # Status codes, one per restart (inside jit a restart reports, it does not raise).
 FOUND, EXHAUSTED, MAX_ITER, NO_FC_POSSIBLE = 0, 1, 2, 3
@@ -411,21 +411,24 @@ def fc_possible(obj, model) -> bool:
 
 
 def _rank_and_support(obj, model, directions):
-    """One pass over Ω's wrenches, block by block: whether they span R^6, and the wrenches that
-    maximise d·w for each of the (D, 6) directions (each once, in order of their place in the
-    table; the first of equal maxima).
+    """Whether Ω's wrenches span R^6, and the wrenches that maximise d·w for each of the (D, 6)
+    directions (each once, in order of their place in the table; the first of equal maxima).
 
-    The rank is that of R in their QR factorisation, built one block at a time (R of [R; next
-    block]): R has the singular values of all the wrenches.
+    One pass over the wrenches, block by block, finds the support points and the sum of squares
+    of all the wrenches, |W|_F². The support points are rows of W, so W's singular values are
+    at least theirs (interlacing), and |W|_F is at least W's largest: when the support points'
+    smallest singular value exceeds RANK_RTOL |W|_F, the rank test of W (rank() on all of it)
+    says 6. Only otherwise does a second pass build R of W's QR factorisation (R of [R; next
+    block]: R has W's singular values) for that test itself.
     """
-    r = np.zeros((0, 6))
     best = np.full(len(directions), -np.inf)
     index = np.zeros(len(directions), np.int64)
     rows = np.zeros((len(directions), 6))
     every = np.arange(len(directions))
+    squares = 0.0
     for start, w in wrench_blocks(obj, model):
         flat = w.reshape(-1, 6)
-        r = np.linalg.qr(np.vstack([r, flat]), mode="r")
+        squares += float(np.einsum("ij,ij->", flat, flat))
         values = directions @ flat.T  # (D, block)
         top = np.argmax(values, axis=1)
         better = values[every, top] > best
@@ -433,7 +436,15 @@ def _rank_and_support(obj, model, directions):
         index[better] = start * w.shape[1] + top[better]
         rows[better] = flat[top[better]]
     _, first = np.unique(index, return_index=True)
-    return rank(r) == 6, rows[first]
+    support = rows[first]
+    if len(support) >= 6:
+        smallest = np.linalg.svd(support, compute_uv=False)[5]
+        if smallest > RANK_RTOL * np.sqrt(squares):
+            return True, support
+    r = np.zeros((0, 6))
+    for _, w in wrench_blocks(obj, model):
+        r = np.linalg.qr(np.vstack([r, w.reshape(-1, 6)]), mode="r")
+    return rank(r) == 6, support
 
 
 def _fixed_directions(count, seed=0):

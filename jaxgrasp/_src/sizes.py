@@ -25,8 +25,10 @@ CLASSIFY_BLOCK = 64
 # edges; a block of 4,096 is 1.5 MB).
 WRENCH_BLOCK = 1 << 12
 
-# Algorithm 1's feasibility check: directions whose support points make the small LP tried first.
-SUPPORT_DIRECTIONS = 64
+# Algorithm 1's feasibility check: directions whose support points make the small LP tried first
+# (32 sufficed on every mesh in data/, mu 0.1 to 1; 16 failed the box at mu 1, where the LP on
+# every wrench then decides, in seconds at 330k points).
+SUPPORT_DIRECTIONS = 32
 
 # Algorithm 1, seven frictionless fingers: restarts x points of completion masks held at once.
 MASK_BUDGET = 1 << 26
