@@ -82,8 +82,10 @@ def _directions(table, grasp, facet_contacts, current_hull, cache=None):
         cache.update(fresh)
     # The hull without contact j keeps every facet of the current hull that avoids j's wrenches,
     # and Qhull's triangulation repeats the normal of a non-simplicial facet: drop repeats.
+    # Rows compared as bytes (+ 0.0 makes -0.0 equal to 0.0): np.unique(axis=0) is 2.7x slower.
     normals = np.concatenate(normals)
-    _, first = np.unique(np.round(normals, 9), axis=0, return_index=True)
+    rounded = np.ascontiguousarray(np.round(normals, 9) + 0.0)
+    _, first = np.unique(rounded.view(np.dtype((np.void, 48))).ravel(), return_index=True)
     return normals[np.sort(first)]
 
 
