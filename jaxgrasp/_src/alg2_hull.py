@@ -199,7 +199,7 @@ def candidate_bounds(
     return rows, bounds[rows], over(np.arange(len(directions)), BOUND_BLOCK)
 
 
-def in_bound_order(rows, ceilings, exact, n_cols, floor):
+def in_bound_order(rows, ceilings, exact, n_cols, floor, skip=None):
     """Yields (flat index, bound), flat = row * n_cols + j, in descending order of the exact
     bounds of `rows` above `floor` (ties in index order, as np.argsort(-bounds, kind="stable")),
     computing them only when their ceilings could reach the top.
@@ -208,7 +208,8 @@ def in_bound_order(rows, ceilings, exact, n_cols, floor):
       rows: (P,) row indices; ceilings: (P, J) upper bounds on their exact bounds, to
         BOUND_SLACK (exact() comes from another compiled kernel than the ceilings, so they may
         differ in the last bit); exact(rows) -> (len(rows), J); floor: bounds at or below it
-        are never yielded.
+        are never yielded; skip(rows) -> (len(rows), J) bool, or None: entries never to yield,
+        asked before their rows are made exact (a row skipped whole is never made exact).
 
     Rows are made exact BOUND_BLOCK at a time in order of their highest ceiling, while that
     ceiling is within BOUND_SLACK of the highest exact bound not yet yielded: a row below it
@@ -227,9 +228,13 @@ def in_bound_order(rows, ceilings, exact, n_cols, floor):
         ):
             block = pool[made : made + BOUND_BLOCK]
             made += len(block)
+            wanted = np.ones((len(block), n_cols), bool) if skip is None else ~skip(block)
+            block, wanted = block[wanted.any(axis=1)], wanted[wanted.any(axis=1)]
+            if len(block) == 0:
+                continue
             bounds = exact(block).ravel()
             flats = (block[:, None] * n_cols + np.arange(n_cols)).ravel()
-            keep = bounds > floor
+            keep = (bounds > floor) & wanted.ravel()
             bounds, flats = bounds[keep], flats[keep]
             if len(bounds):
                 by = np.lexsort((flats, -bounds))
@@ -270,6 +275,15 @@ class _Cuts:
         self.rest = np.concatenate(
             [self.rest, _rest_support(self.own, near, self.facet_contacts)], axis=1
         )
+
+    def ruled_out(self, wrenches, level):
+        """(B, J) bool: where the cut bound over every direction held is at or below `level`
+        for replacing each contact facet_contacts[j] by points' (B, m, 6) wrenches."""
+        if len(self.directions) == 0:
+            return np.zeros((len(wrenches), len(self.facet_contacts)), bool)
+        support = np.max(wrenches @ self.directions.T, axis=1)  # (B, K)
+        bound = np.min(np.maximum(self.rest[None, :, :], support[:, None, :]), axis=-1)
+        return bound <= level
 
     def bounds(self, wrenches, cols, start=0):
         """(B,) cut bounds on replacing contacts facet_contacts[cols] (B,) by points' (B, m, 6)
@@ -342,9 +356,18 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
         rows, ceilings, exact = candidate_bounds(
             table_j, own, candidates, candidate_wrenches, facet_contacts, directions, threshold
         )
-        order = in_bound_order(rows, ceilings, exact, len(facet_contacts), threshold)
         best_q, tied = threshold, []  # tied: (point, slot, q, grasp, hull) near best_q
         cuts = _Cuts(own, facet_contacts)
+        # A swap the cuts rule out now stays ruled out (cuts only grow, best_q only rises), so
+        # its bound need not be made exact: the others keep their order.
+        order = in_bound_order(
+            rows,
+            ceilings,
+            exact,
+            len(facet_contacts),
+            threshold,
+            lambda rows: cuts.ruled_out(candidate_wrenches[rows], best_q * (1 - CUT_RTOL)),
+        )
         for (flat, bound), cut in _cut_bounds(order, len(facet_contacts), cuts, candidate_wrenches):
             c, col = divmod(int(flat), len(facet_contacts))
             # (every bound is above threshold: a candidate that cannot improve never ties)
