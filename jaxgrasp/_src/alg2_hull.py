@@ -216,7 +216,7 @@ def in_bound_order(rows, ceilings, exact, n_cols, floor, skip=None):
     can hold nothing that comes earlier. Each block is sorted once; a heap holds the head of
     each block.
     """
-    highest = np.max(ceilings, axis=1) if len(rows) else np.zeros(0)
+    highest = np.max(ceilings, axis=1)
     order = np.argsort(-highest, kind="stable")
     pool, highest = rows[order], highest[order]
     made, blocks, heap = 0, [], []  # heap: (-bound, flat, block, position) of each block's head
@@ -229,7 +229,8 @@ def in_bound_order(rows, ceilings, exact, n_cols, floor, skip=None):
             block = pool[made : made + BOUND_BLOCK]
             made += len(block)
             wanted = np.ones((len(block), n_cols), bool) if skip is None else ~skip(block)
-            block, wanted = block[wanted.any(axis=1)], wanted[wanted.any(axis=1)]
+            some = wanted.any(axis=1)
+            block, wanted = block[some], wanted[some]
             if len(block) == 0:
                 continue
             bounds = exact(block).ravel()
@@ -276,22 +277,17 @@ class _Cuts:
             [self.rest, _rest_support(self.own, near, self.facet_contacts)], axis=1
         )
 
-    def ruled_out(self, wrenches, level):
-        """(B, J) bool: where the cut bound over every direction held is at or below `level`
-        for replacing each contact facet_contacts[j] by points' (B, m, 6) wrenches."""
-        if len(self.directions) == 0:
-            return np.zeros((len(wrenches), len(self.facet_contacts)), bool)
-        support = np.max(wrenches @ self.directions.T, axis=1)  # (B, K)
-        bound = np.min(np.maximum(self.rest[None, :, :], support[:, None, :]), axis=-1)
-        return bound <= level
-
-    def bounds(self, wrenches, cols, start=0):
-        """(B,) cut bounds on replacing contacts facet_contacts[cols] (B,) by points' (B, m, 6)
-        wrenches, over the directions from `start` on (inf where there are none)."""
+    def bounds(self, wrenches, cols=None, start=0):
+        """Cut bounds on replacing contacts facet_contacts[cols] (B,) by points' (B, m, 6)
+        wrenches, (B,); or, cols None, on replacing each of them, (B, J). Over the directions
+        from `start` on (inf where there are none)."""
         directions = self.directions[start:]
+        shape = (len(wrenches),) if cols is not None else (len(wrenches), len(self.rest))
         if len(directions) == 0:
-            return np.full(len(cols), np.inf)
+            return np.full(shape, np.inf)
         support = np.max(wrenches @ directions.T, axis=1)  # (B, K)
+        if cols is None:
+            return np.min(np.maximum(self.rest[None, :, start:], support[:, None, :]), axis=-1)
         return np.min(np.maximum(self.rest[cols, start:], support), axis=1)
 
 
@@ -366,7 +362,7 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
             exact,
             len(facet_contacts),
             threshold,
-            lambda rows: cuts.ruled_out(candidate_wrenches[rows], best_q * (1 - CUT_RTOL)),
+            lambda rows: cuts.bounds(candidate_wrenches[rows]) <= best_q * (1 - CUT_RTOL),
         )
         for (flat, bound), cut in _cut_bounds(order, len(facet_contacts), cuts, candidate_wrenches):
             c, col = divmod(int(flat), len(facet_contacts))
