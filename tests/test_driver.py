@@ -145,10 +145,11 @@ def test_optimize_passes_missing_rows_through(knight):
 )
 def test_frictional_pruning_changes_no_path(request, name, fingers, mu, monkeypatch, strategy):
     """The cutting planes from losing candidates, the bounds over subsets of the directions
-    (the three-finger NumPy prefilter, the kernel's first pass) and computing full bounds only
-    as the search reaches them only save time: without them (every candidate's bound over every
-    direction, all of them sorted up front, and an exact hull for every candidate within it)
-    the optimiser takes the same swaps to the same qualities. The box's mirror-image
+    (the three-finger NumPy prefilter, the kernel's first pass), computing full bounds only as
+    the search reaches them and proving candidates lose by the polar ascent only save time:
+    without them (every candidate's bound over every direction, all of them sorted up front,
+    and an exact hull for every candidate within it) the optimiser takes the same swaps to the
+    same qualities. The box's mirror-image
     candidates tie exactly, and the pruning changes which of them is tried first: "best" still
     takes the same one (the lowest point index within TIE_RTOL); "first" orders by bound, which
     the pruning leaves exact."""
@@ -162,10 +163,20 @@ def test_frictional_pruning_changes_no_path(request, name, fingers, mu, monkeypa
             if bounds[i] > floor:
                 yield int(flat[i]), float(bounds[i])
 
+    proofs = []
+
+    def counted(*args):
+        proofs.append(short_direction(*args))
+        return proofs[-1]
+
+    short_direction = alg2_hull.short_direction
     obj = request.getfixturevalue(name)
     model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
     start = jg.find_fc_grasps(obj, model, restarts=3, seed=4).grasps
+    monkeypatch.setattr(alg2_hull, "short_direction", counted)
     pruned = jg.optimize(obj, model, start, strategy=strategy, max_iter=3)
+    assert any(u is not None for u in proofs)  # some candidates were proved to lose without a hull
+    monkeypatch.setattr(alg2_hull, "short_direction", lambda *args: None)
     monkeypatch.setattr(alg2_hull._Cuts, "add", lambda self, equations, best_q: None)
     monkeypatch.setattr(alg2_hull, "PREFILTER_DIRECTIONS", 1 << 20)
     monkeypatch.setattr(alg2_hull, "BOUND_FIRST_PASS", 1 << 20)

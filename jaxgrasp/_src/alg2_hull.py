@@ -7,8 +7,10 @@ support on about 1,000 directions computed in a jitted kernel, a candidate's bou
 min_u max(h_rest_j(u), h_c(u)). Candidates are tried in order of their bound, and Qhull runs only
 while a bound can still beat the best exact quality found. Bounds over a few dozen directions
 first rule out most candidates, and the full bound of the others is computed only as the search
-reaches them. The facets of each losing candidate
-near the origin tighten the bounds of the next ones (cutting planes); that changes no swap taken.
+reaches them. Most candidates tried lose, and most of those are proved to lose without a hull,
+by a direction whose support is below the best quality (`polar_ascent`). The facets of each
+losing candidate near the origin, or that direction, tighten the bounds of the next ones
+(cutting planes); none of this changes a swap taken.
 
 Three fingers are special: the two contacts left when one is replaced span only a hyperplane H0
 of wrench space, where their support is 0 along both normals ±u0, so a candidate must straddle
@@ -26,6 +28,7 @@ import numpy as np
 
 from jaxgrasp._src import compilation
 from jaxgrasp._src.hull import ball_radius, closest_facet, estimate_hull, quality_hull
+from jaxgrasp._src.polar_ascent import short_direction
 from jaxgrasp._src.sizes import (
     BOUND_BLOCK,
     BOUND_CALL,
@@ -271,10 +274,14 @@ class _Cuts:
         if len(near) == 0:
             return
         # The nearest few: any subset of directions bounds, and the nearest cut deepest.
-        near = near[np.argsort(-near[:, -1], kind="stable")[:CUTS_PER_HULL], :6]  # (K, 6)
-        self.directions = np.concatenate([self.directions, near])
+        self.add_direction(near[np.argsort(-near[:, -1], kind="stable")[:CUTS_PER_HULL], :6])
+
+    def add_direction(self, directions):
+        """Adds (K, 6) or (6,) unit directions."""
+        directions = np.reshape(directions, (-1, 6))
+        self.directions = np.concatenate([self.directions, directions])
         self.rest = np.concatenate(
-            [self.rest, _rest_support(self.own, near, self.facet_contacts)], axis=1
+            [self.rest, _rest_support(self.own, directions, self.facet_contacts)], axis=1
         )
 
     def bounds(self, wrenches, cols=None, start=0):
@@ -373,7 +380,15 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
                 continue  # a facet of an earlier candidate rules it out
             trial = grasp.copy()
             trial[facet_contacts[col]] = candidates[c]
-            exact = quality_hull(table[trial].reshape(-1, 6))
+            wrenches = table[trial].reshape(-1, 6)
+            # Most candidates tried lose: a direction of support under best_q proves it without
+            # a hull, and cuts the candidates after it like a losing hull's facets.
+            known = np.concatenate([directions, cuts.directions])
+            short = short_direction(wrenches, known, best_q * (1 - CUT_RTOL))
+            if short is not None:
+                cuts.add_direction(short)
+                continue
+            exact = quality_hull(wrenches)
             q = ball_radius(exact)
             if q > best_q or (tied and q >= best_q * (1 - 2 * TIE_RTOL)):
                 best_q = max(best_q, q)
