@@ -73,7 +73,7 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(knight, 
     grasps = jg.find_fc_grasps(knight, model, restarts=2, seed=3).grasps
     rng = np.random.default_rng(1)
     with jax.enable_x64(True):
-        table_j = jnp.asarray(table)
+        tables = alg2_hull.device_tables(table)
         for grasp in grasps:
             current = hull(table[grasp].reshape(-1, 6))
             quality = -np.max(current.equations[:, -1])
@@ -85,7 +85,7 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(knight, 
             full = _support_bound(table[grasp], table[candidates], facet_contacts, directions)
             for threshold in (quality, 1.3 * quality):
                 rows, ceilings, exact = alg2_hull.candidate_bounds(
-                    table_j,
+                    tables,
                     table[grasp],
                     candidates,
                     table[candidates],
@@ -156,15 +156,18 @@ def test_in_bound_order_is_a_stable_argsort_made_lazily(shape):
     assert not set(made) & set(np.flatnonzero(skipped.all(axis=1)).tolist())
 
 
-def test_cut_bounds_are_the_direct_bound_over_every_direction_held():
-    """Cut bounds come a block of candidates at a time and catch up with directions added while
-    the block is tried; each must equal min_u max(rest_j(u), h_c(u)) over all directions held
-    when it is asked for, computed directly."""
+def test_uncut_yields_what_checking_each_pair_in_turn_yields():
+    """_uncut computes cut bounds a block of pairs at a time, catches up with directions added
+    while a block is tried and passes over ruled-out pairs in one step; it must yield exactly
+    the pairs that a plain walk yields, checking each pair in turn (its bound against the stop,
+    then min_u max(rest_j(u), h_c(u)) over every direction held at that moment, computed
+    directly, against the limit), with directions added after some of the pairs yielded."""
     rng = np.random.default_rng(3)
     own = rng.normal(size=(4, 8, 6))
     facet_contacts = np.array([0, 2, 3])
+    n_cols = len(facet_contacts)
     candidate_wrenches = rng.normal(size=(300, 8, 6))
-    cuts = alg2_hull._Cuts(own, facet_contacts)
+    rests = [np.delete(own, j, axis=0) for j in facet_contacts]
 
     def facets(k):  # hull equations (unit normal, offset): offsets -0.1 cut a ball of 0.5
         normals = rng.normal(size=(k, 6))
@@ -172,29 +175,48 @@ def test_cut_bounds_are_the_direct_bound_over_every_direction_held():
             [normals / np.linalg.norm(normals, axis=1, keepdims=True), np.full(k, -0.1)]
         )
 
-    cuts.add(facets(40), 0.5)
-    order = ((int(f), 0.0) for f in rng.permutation(300 * len(facet_contacts)))
-    checked = 0
-    for i, ((flat, _), cut) in enumerate(
-        alg2_hull._cut_bounds(order, len(facet_contacts), cuts, candidate_wrenches)
-    ):
-        if i % 37 == 5:
-            cuts.add(facets(5), 0.5)  # directions added in the middle of a block
-        if i % 3:
-            continue  # not every candidate is asked
-        c, col = divmod(int(flat), len(facet_contacts))
-        rest = np.stack(
-            [
-                np.max(np.delete(own, j, axis=0) @ cuts.directions.T, axis=(0, 1))
-                for j in facet_contacts
-            ]
-        )
-        direct = np.min(
-            np.maximum(rest[col], np.max(candidate_wrenches[c] @ cuts.directions.T, axis=0))
-        )
-        np.testing.assert_allclose(cut(), direct, rtol=1e-13)
-        checked += 1
-    assert checked == 300 and len(cuts.directions) > 40 + 16
+    first, later = facets(40), [facets(5) for _ in range(200)]
+    flats = rng.permutation(300 * n_cols)
+    bounds = np.sort(rng.random(len(flats)))[::-1]
+    order = list(zip(flats.tolist(), bounds.tolist()))
+
+    def direct(directions, flat):
+        c, col = divmod(flat, n_cols)
+        rest = np.max(rests[col] @ directions.T, axis=(0, 1))
+        return np.min(np.maximum(rest, np.max(candidate_wrenches[c] @ directions.T, axis=0)))
+
+    limit = np.median([direct(first[:, :6], f) for f in flats[:200]])
+
+    def reaches(bound):
+        return bound > 0.1
+
+    def walk(pairs, cuts):
+        got = []
+        for pair in pairs:
+            got.append(pair)
+            if len(got) % 3 == 1:
+                cuts.add(later[len(got)], 0.5)  # directions added in the middle of a block
+        return got
+
+    cuts = alg2_hull._Cuts(own, facet_contacts)
+    cuts.add(first, 0.5)
+    fast = walk(
+        alg2_hull._uncut(iter(order), n_cols, cuts, candidate_wrenches, lambda: limit, reaches),
+        cuts,
+    )
+
+    def plain(cuts):
+        for flat, bound in order:
+            if not reaches(bound):
+                return
+            if direct(cuts.directions, flat) > limit:
+                yield flat, bound
+
+    cuts = alg2_hull._Cuts(own, facet_contacts)
+    cuts.add(first, 0.5)
+    want = walk(plain(cuts), cuts)
+    assert fast == want
+    assert 50 < len(want) < len(order) / 2  # many pairs ruled out, many not
 
 
 @pytest.mark.parametrize("fingers,mu", [(4, 0.2), (3, 0.5)])

@@ -252,12 +252,12 @@ def _simplex_restarts(table, grasps, first, max_iter):
 
 def _hull_restarts(table, grasps, first, max_iter):
     """Every other model: one host loop per restart (Qhull with support bounds), on every core."""
-    from jaxgrasp._src.alg2_hull import hull_optimize
+    from jaxgrasp._src.alg2_hull import device_tables, hull_optimize
 
-    table_j = jnp.asarray(table)
+    tables = device_tables(table)
 
     def one(grasp):
-        run = hull_optimize(table, grasp, first, max_iter, table_j)
+        run = hull_optimize(table, grasp, first, max_iter, tables)
         progress.report(1)
         return run
 

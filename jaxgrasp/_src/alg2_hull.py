@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import typing
 
 import jax
 import jax.numpy as jnp
@@ -43,6 +44,7 @@ from jaxgrasp._src.tolerances import (
     BOUND_SLACK,
     CLASSIFY_TOL,
     CUT_RTOL,
+    F32_BOUND_RTOL,
     IMPROVE_RTOL,
     RANK_RTOL,
     TIE_RTOL,
@@ -118,20 +120,41 @@ def _bounds_kernel(table, candidates, directions, rest):
     return jax.lax.map(block, candidates.reshape(-1, BOUND_BLOCK)).reshape(-1, rest.shape[0])
 
 
+class DeviceTables(typing.NamedTuple):
+    """The (N, m, 6) wrench table on the device: float64 for the exact bounds, and float32 for
+    the first pass over every candidate (about twice as fast on this CPU), whose bounds are
+    raised by `margin` so that they stay upper bounds on the exact ones."""
+
+    exact: jax.Array
+    fast: jax.Array
+    margin: float
+
+
+def device_tables(table):
+    """DeviceTables of a NumPy (N, m, 6) table. The margin: float32 rounds each wrench, each
+    direction and each of the six products and sums by at most 2^-24 relative, so a support
+    moves by less than 1e-6 |w|; F32_BOUND_RTOL |w| is ten times that."""
+    scale = float(np.max(np.linalg.norm(table, axis=-1)))
+    return DeviceTables(
+        jnp.asarray(table), jnp.asarray(table, dtype=jnp.float32), F32_BOUND_RTOL * scale
+    )
+
+
 def _kernel_bounds(table_j, candidates, directions, rest, fingers, call=BOUND_CALL):
-    """_bounds_kernel over any number of candidates and directions, (C, J) as NumPy.
+    """_bounds_kernel over any number of candidates and directions, (C, J) as NumPy float64,
+    in the table's precision (directions and rest are cast to it).
 
     Padding by repetition changes no min or max, and keeps the compiled shapes few: U to a
     power of two, J to the number of fingers, the candidates to a power of two up to `call`
     per call (each call costs about 0.15 ms besides its work)."""
     n_rest, u = len(rest), bucket(max(len(directions), 32))
-    padded = np.resize(directions, (u, 6))
-    rest = np.resize(np.resize(rest.T, (u, n_rest)).T, (fingers, u))
+    padded = np.resize(directions, (u, 6)).astype(table_j.dtype)
+    rest = np.resize(np.resize(rest.T, (u, n_rest)).T, (fingers, u)).astype(table_j.dtype)
     call = min(call, max(BOUND_BLOCK, bucket(len(candidates))))
     calls = np.resize(candidates, -(-len(candidates) // call) * call).reshape(-1, call)
     # NumPy arguments: the executable takes them faster than jnp.asarray makes them (0.25 ms)
     out = [compilation.run(_bounds_kernel, table_j, idx, padded, rest) for idx in calls]
-    return np.concatenate([np.asarray(o) for o in out])[: len(candidates), :n_rest]
+    return np.concatenate([np.asarray(o) for o in out])[: len(candidates), :n_rest].astype(float)
 
 
 def _deciding_directions(candidate_wrenches, directions, rest, count):
@@ -151,7 +174,7 @@ def _deciding_directions(candidate_wrenches, directions, rest, count):
 
 
 def candidate_bounds(
-    table_j, own, candidates, candidate_wrenches, facet_contacts, directions, threshold
+    tables, own, candidates, candidate_wrenches, facet_contacts, directions, threshold
 ):
     """The candidates that may beat `threshold`, upper bounds on their bounds, and the means
     to make those exact.
@@ -163,13 +186,14 @@ def candidate_bounds(
     fingers, each column's PREFILTER_DIRECTIONS of least rest support (the rests' ±u0 among
     them) in NumPy for every candidate; then, where enough candidates and directions are left,
     BOUND_FIRST_PASS deciding directions (`_deciding_directions`) in the kernel (three fingers
-    have about 200 directions, where that pass cost more than it saved). The exact bounds of
+    have about 200 directions, where that pass cost more than it saved), in float32 with
+    DeviceTables' margin. The exact bounds of
     the rest are computed only as the search reaches them (`in_bound_order`): "first" usually
     stops within a few of thousands. (With four fingers the prefilter kept 95% of the knight's
     candidates, and cost W6 5%.)
 
     Args:
-      table_j: (N, m, 6) wrenches, a JAX array; own: (n, m, 6) the grasp's wrenches;
+      tables: DeviceTables of the (N, m, 6) wrenches; own: (n, m, 6) the grasp's wrenches;
       candidates: (C,) point indices, candidate_wrenches (C, m, 6) theirs; facet_contacts:
       (J,) positions in the grasp that may be replaced; directions: (U, 6) unit; threshold:
       the quality a candidate must beat.
@@ -181,7 +205,7 @@ def candidate_bounds(
     """
     rest = _rest_support(own, directions, facet_contacts)
 
-    def over(near, call=BOUND_CALL):
+    def over(near, table_j, call=BOUND_CALL):
         return lambda rows: _kernel_bounds(
             table_j, candidates[rows], directions[near], rest[:, near], len(own), call
         )
@@ -197,9 +221,9 @@ def candidate_bounds(
         deciding = _deciding_directions(
             candidate_wrenches[rows], directions, rest, BOUND_FIRST_PASS
         )
-        bounds[rows] = over(deciding)(rows)
+        bounds[rows] = over(deciding, tables.fast)(rows) + tables.margin
         rows = rows[np.max(bounds[rows], axis=1) > threshold]
-    return rows, bounds[rows], over(np.arange(len(directions)), BOUND_BLOCK)
+    return rows, bounds[rows], over(np.arange(len(directions)), tables.exact, BOUND_BLOCK)
 
 
 def in_bound_order(rows, ceilings, exact, n_cols, floor, skip=None):
@@ -298,36 +322,44 @@ class _Cuts:
         return np.min(np.maximum(self.rest[cols, start:], support), axis=1)
 
 
-def _cut_bounds(order, n_cols, cuts, candidate_wrenches):
-    """Yields ((flat index, bound), cut()) for the pairs of `order`: cut() is the candidate's
-    cut bound over every direction `cuts` holds when it is called. The cut bounds are computed
-    for a block of candidates at a time (8 first, as the loop often stops there, doubling to
-    CUT_BLOCK), and brought up to date with the directions added since, only for the
-    candidates not yet yielded."""
+def _uncut(order, n_cols, cuts, candidate_wrenches, limit, reaches):
+    """Yields the (flat index, bound) pairs of `order` that the cuts do not rule out, until a
+    bound cannot reach (reaches(bound) is False: the bounds come in descending order, so no
+    later one can).
+
+    A pair is ruled out when its cut bound over every direction `cuts` holds when the search
+    comes to it is at or below limit(); both only grow as the search goes on, so a pair ruled
+    out stays so. The cut bounds are computed for a block of pairs at a time (8 first, as the
+    search often stops there, doubling to CUT_BLOCK), brought up to date with the directions
+    added since for the pairs not yet passed, and the pairs ruled out passed over in one step
+    (on three fingers most pairs the search reaches are).
+    """
     size = 8
     while True:
         items = list(itertools.islice(order, size))
         if not items:
             return
-        block = np.array([flat for flat, _ in items], dtype=np.int64)
         size = min(2 * size, CUT_BLOCK)
-        c, cols = np.divmod(block, n_cols)
+        c, cols = np.divmod(np.array([flat for flat, _ in items], dtype=np.int64), n_cols)
         wrenches = candidate_wrenches[c]
-        values = cuts.bounds(wrenches, cols)
-        seen = len(cuts.directions)
-        for i in range(len(block)):
+        values, seen, i = cuts.bounds(wrenches, cols), len(cuts.directions), 0
+        while i < len(items):
+            if len(cuts.directions) > seen:  # directions added since: the rest catch up
+                values[i:] = np.minimum(values[i:], cuts.bounds(wrenches[i:], cols[i:], seen))
+                seen = len(cuts.directions)
+            live = np.flatnonzero(values[i:] > limit())
+            if len(live) == 0:
+                break
+            i += int(live[0])
+            if not reaches(items[i][1]):
+                return
+            yield items[i]
+            i += 1
+        if not reaches(items[-1][1]):
+            return
 
-            def cut(i=i):
-                nonlocal seen
-                if len(cuts.directions) > seen:  # directions added since: the rest catch up
-                    values[i:] = np.minimum(values[i:], cuts.bounds(wrenches[i:], cols[i:], seen))
-                    seen = len(cuts.directions)
-                return values[i]
 
-            yield items[i], cut
-
-
-def hull_optimize(table, grasp, first, max_iter, table_j=None):
+def hull_optimize(table, grasp, first, max_iter, tables=None):
     """One restart of Algorithm 2 with exact hulls.
 
     Args:
@@ -336,19 +368,23 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
       first: accept the first improving candidate (in bound order); otherwise the best, ties
         (within 2 TIE_RTOL) to the lowest point index, then slot.
       max_iter: most swaps.
-      table_j: the same table as a JAX array, when the caller holds one.
+      tables: device_tables(table), when the caller holds them.
     Returns:
       (grasp (n,), history (k+1,) of qualities).
     """
     edges = table.shape[1]
-    table_j = jnp.asarray(table) if table_j is None else table_j
+    tables = device_tables(table) if tables is None else tables
+    every_wrench = table.reshape(-1, 6)
     grasp = np.array(grasp)
     current = quality_hull(table[grasp].reshape(-1, 6))
     quality = ball_radius(current)
     history, rest_hulls = [quality], {}
     while quality > 0 and len(history) <= max_iter:
         plane, facet_contacts = closest_facet(current, edges)
-        beyond = np.max(table @ plane[:6] + plane[6], axis=1) > CLASSIFY_TOL  # Ω_C
+        # Ω_C; as one matrix-vector product (1.7 times faster than the stacked one)
+        beyond = (
+            np.max((every_wrench @ plane[:6]).reshape(-1, edges), axis=1) + plane[6] > CLASSIFY_TOL
+        )
         beyond[grasp] = False
         candidates = np.flatnonzero(beyond)
         if len(candidates) == 0:
@@ -357,7 +393,7 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
         own, candidate_wrenches = table[grasp], table[candidates]
         threshold = quality * (1 + IMPROVE_RTOL)
         rows, ceilings, exact = candidate_bounds(
-            table_j, own, candidates, candidate_wrenches, facet_contacts, directions, threshold
+            tables, own, candidates, candidate_wrenches, facet_contacts, directions, threshold
         )
         best_q, tied = threshold, []  # tied: (point, slot, q, grasp, hull) near best_q
         cuts = _Cuts(own, facet_contacts)
@@ -371,13 +407,20 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
             threshold,
             lambda rows: cuts.bounds(candidate_wrenches[rows]) <= best_q * (1 - CUT_RTOL),
         )
-        for (flat, bound), cut in _cut_bounds(order, len(facet_contacts), cuts, candidate_wrenches):
+
+        def reaches(bound):  # whether a bound can still win, or tie; every bound is above
+            # threshold, so a candidate that cannot improve never ties
+            return bound >= best_q * (1 - 2 * TIE_RTOL) if tied else bound > best_q
+
+        for flat, _ in _uncut(
+            order,
+            len(facet_contacts),
+            cuts,
+            candidate_wrenches,
+            lambda: best_q * (1 - CUT_RTOL),  # a facet of an earlier candidate rules it out
+            reaches,
+        ):
             c, col = divmod(int(flat), len(facet_contacts))
-            # (every bound is above threshold: a candidate that cannot improve never ties)
-            if (bound < best_q * (1 - 2 * TIE_RTOL)) if tied else (bound <= best_q):
-                break  # no remaining bound can win, or tie
-            if cut() <= best_q * (1 - CUT_RTOL):
-                continue  # a facet of an earlier candidate rules it out
             trial = grasp.copy()
             trial[facet_contacts[col]] = candidates[c]
             wrenches = table[trial].reshape(-1, 6)
@@ -388,17 +431,17 @@ def hull_optimize(table, grasp, first, max_iter, table_j=None):
             if short is not None:
                 cuts.add_direction(short)
                 continue
-            exact = quality_hull(wrenches)
-            q = ball_radius(exact)
+            trial_hull = quality_hull(wrenches)
+            q = ball_radius(trial_hull)
             if q > best_q or (tied and q >= best_q * (1 - 2 * TIE_RTOL)):
                 best_q = max(best_q, q)
                 band = best_q * (1 - 2 * TIE_RTOL)
                 tied = [t for t in tied if t[2] >= band]
-                tied.append((int(candidates[c]), int(facet_contacts[col]), q, trial, exact))
+                tied.append((int(candidates[c]), int(facet_contacts[col]), q, trial, trial_hull))
                 if first:
                     break
-            if exact is not None:
-                cuts.add(exact.equations, best_q)
+            if trial_hull is not None:
+                cuts.add(trial_hull.equations, best_q)
         if not tied:
             break
         # "best": the lowest point (then slot) among the swaps within TIE_RTOL of the best, the

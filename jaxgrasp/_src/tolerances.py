@@ -43,6 +43,11 @@ ASCENT_ACTIVE_TOL = 1e-9
 ASCENT_FACE_RTOL = 1e-9
 ASCENT_BLOCK_TOL = 1e-12
 
+# Frictional Algorithm 2's first pass over every candidate runs in float32 (the exact bounds in
+# float64): its bounds are raised by this times the largest wrench norm, ten times float32's
+# rounding of a support, so that they stay upper bounds on the exact ones.
+F32_BOUND_RTOL = 1e-5
+
 # A facet of an unmerged Qhull hull is a supporting hyperplane when no point lies further than
 # this outside it (Qhull's own merged hulls measure about 1e-15 here).
 SUPPORT_TOL = 1e-12
