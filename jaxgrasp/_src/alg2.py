@@ -251,18 +251,28 @@ def _simplex_restarts(table, grasps, first, max_iter):
 
 
 def _hull_restarts(table, grasps, first, max_iter):
-    """Every other model: one host loop per restart (Qhull with support bounds), on every core."""
+    """Every other model: one host loop per restart (Qhull with support bounds), on every core
+    (helper processes for many restarts: the loops hold the GIL most of the time)."""
+    runs = batching.spread(
+        _hull_restart, (table, first, max_iter), grasps, lambda: progress.report(1)
+    )
+    return np.array([grasp for grasp, _ in runs]), [history for _, history in runs]
+
+
+_TABLES = [None, None]  # (table, its device_tables): made once per process and table
+
+
+def _hull_restart(shared, grasp):
+    """One restart of the hull path; shared = (table, first, max_iter)."""
     from jaxgrasp._src.alg2_hull import device_tables, hull_optimize
 
-    tables = device_tables(table)
-
-    def one(grasp):
-        run = hull_optimize(table, grasp, first, max_iter, tables)
-        progress.report(1)
-        return run
-
-    runs = batching.thread_map(one, grasps)
-    return np.array([grasp for grasp, _ in runs]), [history for _, history in runs]
+    table, first, max_iter = shared
+    with jax.enable_x64(True):
+        held = _TABLES
+        if held[0] is not table:
+            held = [table, device_tables(table)]
+            _TABLES[:] = held
+        return hull_optimize(table, grasp, first, max_iter, held[1])
 
 
 def _assemble(finals, quality, histories, shape):

@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import os
+import pickle
+import subprocess
+import sys
+import threading
 
 import jax
 import numpy as np
@@ -17,6 +22,11 @@ from jaxgrasp._src.sizes import RESTART_CHUNK
 WORKERS = max(
     1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 )
+
+
+# spread() runs its items on helper processes beside this one from this many items on (fewer
+# take too short a time to pay a helper's start, about 1.5 s: importing jaxgrasp).
+HELPERS_FROM = 32
 
 
 def map_chunks(kernel, rows):
@@ -71,3 +81,103 @@ def thread_map(fn, items):
             raise
         pool.shutdown(wait=True)
         return results
+
+
+def spread(fn, shared, items, done=lambda: None):
+    """[fn(shared, x) for x in items], on this thread and WORKERS - 1 helper processes.
+
+    For host loops that hold the GIL most of the time (frictional Algorithm 2: many small NumPy
+    calls, so that two threads ran W5 only 1.14 times faster than one). fn must be a module-level
+    function (a helper imports it) that enables x64 itself where it needs it; shared is pickled
+    once per helper. Each item goes to whichever is free, and a helper takes items only once it
+    has started, so a run that ends first is done here alone (the helpers still starting are
+    killed). Fewer than HELPERS_FROM items, or one worker: thread_map. An item a helper fails is
+    run here, so that its exception is raised as it is. done() is called as each item finishes.
+    """
+    items = list(items)
+    if WORKERS == 1 or len(items) < HELPERS_FROM:
+        return thread_map(lambda x: (fn(shared, x), done())[0], items)
+    results, todo = [None] * len(items), collections.deque(range(len(items)))
+    lock = threading.Lock()
+    helpers = [_Helper() for _ in range(WORKERS - 1)]
+
+    def take(helper=None):  # the next item, or None; a helper must be ready, this thread not
+        with lock:
+            if todo and (helper is None or helper.ready is True):
+                return todo.popleft()
+            return None
+
+    def feed(helper):
+        current = None
+        try:
+            helper.start(fn, shared)
+            with lock:
+                if helper.ready is not None:  # no longer wanted
+                    return
+                helper.ready = True
+            while (current := take(helper)) is not None:
+                status, value = helper.call(items[current])
+                if status != "ok":
+                    raise RuntimeError(value)
+                results[current] = value
+                done()
+        except Exception:  # died, killed or failed: its item, if any, is run here
+            with lock:
+                if current is not None and results[current] is None:
+                    todo.appendleft(current)
+            helper.kill()
+
+    threads = [threading.Thread(target=feed, args=(h,), daemon=True) for h in helpers]
+    try:
+        for thread in threads:
+            thread.start()
+        with threadpoolctl.threadpool_limits(limits=1, user_api="blas"):
+            while True:
+                while (i := take()) is not None:
+                    results[i] = fn(shared, items[i])
+                    done()
+                with lock:  # nothing left to take: the helpers not yet started are not needed
+                    for helper in helpers:
+                        if helper.ready is None:
+                            helper.ready = False
+                            helper.kill()
+                for thread in threads:
+                    thread.join()
+                if not todo:  # (a helper that failed left its item here)
+                    return results
+    finally:
+        for helper in helpers:
+            helper.kill()
+
+
+class _Helper:
+    """A `python -m jaxgrasp._src.helper` process. ready: None while starting, True once it
+    works, False once it is no longer wanted."""
+
+    def __init__(self):
+        self.ready, self.process = None, None
+
+    def start(self, fn, shared):
+        # the same modules as here (PYTHONPATH from sys.path), and a session of its own, so that
+        # a Ctrl-C at the terminal reaches only this process, which kills it
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "jaxgrasp._src.helper"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            env=env,
+            start_new_session=True,
+        )
+        pickle.dump((fn, shared), self.process.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+        self.process.stdin.flush()
+        if pickle.load(self.process.stdout)[0] != "ready":
+            raise RuntimeError("the helper did not start")
+
+    def call(self, item):
+        pickle.dump(item, self.process.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+        self.process.stdin.flush()
+        return pickle.load(self.process.stdout)
+
+    def kill(self):
+        if self.process is not None and self.process.poll() is None:
+            self.process.kill()

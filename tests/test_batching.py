@@ -1,0 +1,83 @@
+"""batching.spread: items on this thread and helper processes give what a plain loop gives.
+
+The helpers import the function by name, so the functions here are module-level.
+"""
+
+import os
+import time
+
+import numpy as np
+import pytest
+
+import jaxgrasp as jg
+from jaxgrasp._src import batching
+
+
+def slow_square(shared, x):
+    delay, bad, helpers_from = shared  # fails on item `bad`, and in helpers from item helpers_from
+    time.sleep(delay)
+    if x == bad or (x >= helpers_from and os.getpid() != PARENT):
+        raise ValueError(f"item {x}")
+    return os.getpid(), x * x
+
+
+# The helpers import this module anew, with this process's environment: the pid stays ours.
+PARENT = int(os.environ.setdefault("JAXGRASP_TEST_SPREAD_PARENT", str(os.getpid())))
+
+
+@pytest.fixture
+def two_workers(monkeypatch):
+    monkeypatch.setattr(batching, "WORKERS", 2)
+    monkeypatch.setattr(batching, "HELPERS_FROM", 1)
+
+
+def test_spread_keeps_the_order_and_uses_a_helper(two_workers):
+    """60 items of 0.1 s: a helper starts in about 1.5 s and takes some of them; the results come
+    in the items' order, each counted once."""
+    counted = []
+    out = batching.spread(slow_square, (0.1, None, 10**9), range(60), lambda: counted.append(1))
+    assert [value for _, value in out] == [x * x for x in range(60)]
+    assert len(counted) == 60
+    assert {pid for pid, _ in out} - {os.getpid()}  # some ran in a helper
+
+
+def test_spread_short_run_does_not_wait_for_helpers(two_workers):
+    """Items done before a helper has started: nothing waits for it (it is killed)."""
+    start = time.perf_counter()
+    out = batching.spread(slow_square, (0.0, None, 10**9), range(5))
+    assert [value for _, value in out] == [0, 1, 4, 9, 16]
+    assert {pid for pid, _ in out} == {os.getpid()}
+    assert time.perf_counter() - start < 1.0  # a helper takes 1.5 s to start
+
+
+def test_spread_raises_the_items_own_exception(two_workers):
+    """An item that fails in a helper is run here, so its exception is raised as it is."""
+    with pytest.raises(ValueError, match="item 39"):
+        batching.spread(slow_square, (0.05, 39, 10**9), range(40))
+
+
+def test_spread_runs_here_what_a_helper_fails(two_workers):
+    """A helper that fails an item is dropped and the item run here: every item from 20 on,
+    which fail only in a helper, comes from this process, and some before came from one."""
+    out = batching.spread(slow_square, (0.15, None, 20), range(40))
+    assert [value for _, value in out] == [x * x for x in range(40)]
+    assert {pid for pid, _ in out[20:]} == {os.getpid()}
+    assert {pid for pid, _ in out[:20]} - {os.getpid()}
+
+
+def test_frictional_restarts_on_helpers_are_the_threads_results(box, monkeypatch):
+    """Algorithm 2 on helper processes takes the same swaps to the same qualities, bit for bit,
+    as on threads of this process."""
+    model = jg.ContactModel(4, mu=0.5, cone_edges=8)
+    start = jg.find_fc_grasps(box, model, restarts=24, seed=2).grasps
+    monkeypatch.setattr(batching, "WORKERS", 2)
+    monkeypatch.setattr(batching, "HELPERS_FROM", 10**9)
+    threads = jg.optimize(box, model, start, strategy="first", max_iter=6)
+    monkeypatch.setattr(batching, "HELPERS_FROM", 1)
+    calls, call = [], batching._Helper.call
+    monkeypatch.setattr(batching._Helper, "call", lambda self, x: calls.append(1) or call(self, x))
+    helpers = jg.optimize(box, model, start, strategy="first", max_iter=6)
+    assert calls  # some restarts ran in a helper
+    assert np.array_equal(threads.grasps, helpers.grasps)
+    np.testing.assert_array_equal(threads.history, helpers.history)
+    assert np.all(threads.iterations > 0)
