@@ -45,8 +45,10 @@ that everything runs: CI uses it and asserts nothing about time):
 
 Each workload runs in a fresh worker process, so that its peak memory is its own: "peak RSS" is
 the worker's resident-set high-water (resource.getrusage ru_maxrss) when the jaxgrasp timings
-end, before any reference runs; "ref peak" is the tracemalloc peak (Python and NumPy allocations,
-not Qhull's own) of the reference's first restart. "compile s" is res.timing["compile_s"] of the
+end, before any reference runs (frictional Algorithm 2 from 32 restarts on also runs a helper
+process, batching.spread, whose memory is its own and not counted here); "ref peak" is the
+tracemalloc peak (Python and NumPy allocations, not Qhull's own) of the reference's first
+restart. "compile s" is res.timing["compile_s"] of the
 first call (for jg.quality, which reports none: the first call's excess over the median);
 "first-call s" is that call's whole wall time; "run s" is the median over --repeats later calls.
 

@@ -324,7 +324,8 @@ def _results(todo, executor, scheduler, workers):
     try:
         # A scheduler address that answers nothing fails in SCHEDULER_TIMEOUT_S, not dask's 30 s.
         with Client(scheduler or cluster, timeout=SCHEDULER_TIMEOUT_S) as client:
-            futures = {client.submit(run_cell, cell, pure=False): cell for cell in todo}
+            submit = functools.partial(client.submit, _run_cell_on_one_core, pure=False)
+            futures = {submit(cell): cell for cell in todo}
             for future in as_completed(futures):
                 yield futures[future], future.result()
     except OSError as err:
@@ -332,6 +333,16 @@ def _results(todo, executor, scheduler, workers):
     finally:
         if cluster is not None:
             cluster.close()
+
+
+def _run_cell_on_one_core(cell):
+    """run_cell in a dask worker: the workers are the parallelism (one thread each), so a cell
+    uses one core, with neither a thread pool nor helper processes of its own (the results do
+    not depend on it)."""
+    from jaxgrasp._src import batching
+
+    batching.WORKERS = 1
+    return run_cell(cell)
 
 
 class _Progress:
