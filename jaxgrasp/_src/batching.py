@@ -158,11 +158,12 @@ class _Helper:
         self.ready, self.process = None, None
 
     def start(self, fn, shared):
-        # the same modules as here (PYTHONPATH from sys.path), and a session of its own, so that
-        # a Ctrl-C at the terminal reaches only this process, which kills it
+        # the same modules as here (PYTHONPATH from sys.path; -P: not the working directory's
+        # first), and a session of its own, so that a Ctrl-C at the terminal reaches only this
+        # process, which kills it
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "jaxgrasp._src.helper"],
+            [sys.executable, "-P", "-m", "jaxgrasp._src.helper"],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             env=env,
