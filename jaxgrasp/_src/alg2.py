@@ -253,13 +253,19 @@ def _simplex_restarts(table, grasps, first, max_iter):
 def _hull_restarts(table, grasps, first, max_iter):
     """Every other model: one host loop per restart (Qhull with support bounds), on every core
     (helper processes for many restarts: the loops hold the GIL most of the time)."""
-    runs = batching.spread(
-        _hull_restart, (table, first, max_iter), grasps, lambda: progress.report(1)
-    )
+    from jaxgrasp._src.alg2_hull import device_tables
+
+    _TABLES[:] = [table, device_tables(table)]  # for this process's threads; helpers make theirs
+    try:
+        runs = batching.spread(
+            _hull_restart, (table, first, max_iter), grasps, lambda: progress.report(1)
+        )
+    finally:
+        _TABLES[:] = [None, None]  # not held after the call (hundreds of MB at 330k points)
     return np.array([grasp for grasp, _ in runs]), [history for _, history in runs]
 
 
-_TABLES = [None, None]  # (table, its device_tables): made once per process and table
+_TABLES = [None, None]  # (table, its device_tables) of the run in progress
 
 
 def _hull_restart(shared, grasp):
