@@ -81,3 +81,20 @@ def test_frictional_restarts_on_helpers_are_the_threads_results(box, monkeypatch
     assert np.array_equal(threads.grasps, helpers.grasps)
     np.testing.assert_array_equal(threads.history, helpers.history)
     assert np.all(threads.iterations > 0)
+
+
+def test_helpers_started_ahead_are_taken_or_killed(two_workers):
+    """helpers_ahead starts the helpers before the work they are for: a spread inside the block
+    takes them (they are up sooner), and one never taken is killed when the block ends."""
+    with batching.helpers_ahead(40):
+        ahead = list(batching._AHEAD)
+        time.sleep(2.0)  # they import jaxgrasp meanwhile
+        out = batching.spread(slow_square, (0.05, None, 10**9), range(40))
+        assert not batching._AHEAD  # taken
+    assert [value for _, value in out] == [x * x for x in range(40)]
+    assert {pid for pid, _ in out} - {os.getpid()}  # a helper ready from the start took some
+    with batching.helpers_ahead(40):
+        unused = list(batching._AHEAD)
+    assert ahead and unused and not batching._AHEAD
+    for helper in ahead + unused:
+        assert helper.process.wait(timeout=10) is not None  # killed, none left running

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
+import contextlib
 import os
 import pickle
 import subprocess
@@ -99,7 +100,9 @@ def spread(fn, shared, items, done=lambda: None):
         return thread_map(lambda x: (fn(shared, x), done())[0], items)
     results, todo = [None] * len(items), collections.deque(range(len(items)))
     lock = threading.Lock()
-    helpers = [_Helper() for _ in range(WORKERS - 1)]
+    with _LOCK:  # those started ahead (helpers_ahead) first
+        helpers = [_AHEAD.pop() for _ in range(min(len(_AHEAD), WORKERS - 1))]
+    helpers += [_Helper() for _ in range(WORKERS - 1 - len(helpers))]
 
     def take(helper=None):  # the next item, or None; a helper must be ready, this thread not
         with lock:
@@ -150,6 +153,31 @@ def spread(fn, shared, items, done=lambda: None):
             helper.kill()
 
 
+_LOCK = threading.Lock()
+_AHEAD = []  # helpers started by helpers_ahead, not yet taken by a spread()
+
+
+@contextlib.contextmanager
+def helpers_ahead(items):
+    """Starts the helper processes of a spread() of `items` items to come in this block, so
+    that they import jaxgrasp (about 1.5 s) while the block does something else first (Algorithm
+    1 before Algorithm 2); those no spread() has taken are killed when the block ends."""
+    if WORKERS == 1 or items < HELPERS_FROM:
+        yield
+        return
+    started = [_Helper().launch() for _ in range(WORKERS - 1)]
+    with _LOCK:
+        _AHEAD.extend(started)
+    try:
+        yield
+    finally:
+        with _LOCK:
+            for helper in started:
+                if helper in _AHEAD:
+                    _AHEAD.remove(helper)
+                    helper.kill()
+
+
 class _Helper:
     """A `python -m jaxgrasp._src.helper` process. ready: None while starting, True once it
     works, False once it is no longer wanted."""
@@ -157,7 +185,8 @@ class _Helper:
     def __init__(self):
         self.ready, self.process = None, None
 
-    def start(self, fn, shared):
+    def launch(self):
+        """Starts the process, which imports jaxgrasp at once, and returns self."""
         # the same modules as here (PYTHONPATH from sys.path; -P: not the working directory's
         # first), and a session of its own, so that a Ctrl-C at the terminal reaches only this
         # process, which kills it
@@ -169,6 +198,12 @@ class _Helper:
             env=env,
             start_new_session=True,
         )
+        return self
+
+    def start(self, fn, shared):
+        """Hands the process fn and shared, and waits until it is ready."""
+        if self.process is None:
+            self.launch()
         pickle.dump((fn, shared), self.process.stdin, protocol=pickle.HIGHEST_PROTOCOL)
         self.process.stdin.flush()
         if pickle.load(self.process.stdout)[0] != "ready":

@@ -20,8 +20,11 @@ def main() -> None:
     protocol_out = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)
     protocol_in = sys.stdin.buffer
-    fn, shared = pickle.load(protocol_in)  # imports fn's module, jaxgrasp with it
     import threadpoolctl
+
+    import jaxgrasp  # noqa: F401  (at once: the parent may start this ahead of its work)
+
+    fn, shared = pickle.load(protocol_in)  # imports fn's module
 
     threadpoolctl.threadpool_limits(limits=1, user_api="blas")  # one core: the parent has the rest
 

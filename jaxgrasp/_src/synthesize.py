@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from jaxgrasp._src import compilation
+from jaxgrasp._src import batching, compilation
 from jaxgrasp._src.alg1 import find_fc_grasps
 from jaxgrasp._src.alg2 import optimize
 from jaxgrasp._src.checks import check_choice, check_count
@@ -64,21 +64,23 @@ def synthesize(
     restarts = check_count(restarts, "restarts")
     start = time.perf_counter()
     compiled_before = compilation.compile_seconds()
-    with bar("Algorithm 1", restarts, progress):
-        fc = find_fc_grasps(
-            obj,
-            model,
-            restarts=restarts,
-            seed=seed,
-            mode=mode,
-            max_iter=max_iter_fc,
-            first_restart=first_restart,
-        )
-    grasps = fc.grasps if initial == "random" else _best_completions(obj, model, fc)
-    compile_1 = compilation.compile_seconds() - compiled_before
-    middle = time.perf_counter()
-    with bar("Algorithm 2", int(fc.found.sum()), progress):
-        opt = optimize(obj, model, grasps, strategy=strategy, max_iter=max_iter_opt)
+    # Frictional Algorithm 2 runs on helper processes too: they start now, behind Algorithm 1.
+    with batching.helpers_ahead(0 if model.simplex else restarts):
+        with bar("Algorithm 1", restarts, progress):
+            fc = find_fc_grasps(
+                obj,
+                model,
+                restarts=restarts,
+                seed=seed,
+                mode=mode,
+                max_iter=max_iter_fc,
+                first_restart=first_restart,
+            )
+        grasps = fc.grasps if initial == "random" else _best_completions(obj, model, fc)
+        compile_1 = compilation.compile_seconds() - compiled_before
+        middle = time.perf_counter()
+        with bar("Algorithm 2", int(fc.found.sum()), progress):
+            opt = optimize(obj, model, grasps, strategy=strategy, max_iter=max_iter_opt)
     end = time.perf_counter()
     compile_2 = compilation.compile_seconds() - compiled_before
     found_grasps = np.where(fc.found[:, None], opt.grasps, -1)
