@@ -41,13 +41,22 @@ def test_spread_keeps_the_order_and_uses_a_helper(two_workers):
     assert {pid for pid, _ in out} - {os.getpid()}  # some ran in a helper
 
 
-def test_spread_short_run_does_not_wait_for_helpers(two_workers):
-    """Items done before a helper has started: nothing waits for it (it is killed)."""
-    start = time.perf_counter()
+def test_spread_short_run_does_not_wait_for_helpers(two_workers, monkeypatch):
+    """Items done before a helper has started: the run returns with the helper still starting
+    (never ready), and the helper is killed."""
+    launched, launch = [], batching._Helper.launch
+
+    def recorded(self):
+        launched.append(self)
+        return launch(self)
+
+    monkeypatch.setattr(batching._Helper, "launch", recorded)
     out = batching.spread(slow_square, (0.0, None, 10**9), range(5))
     assert [value for _, value in out] == [0, 1, 4, 9, 16]
     assert {pid for pid, _ in out} == {os.getpid()}
-    assert time.perf_counter() - start < 1.0  # a helper takes 1.5 s to start
+    assert launched and all(helper.ready is False for helper in launched)
+    for helper in launched:
+        assert helper.process.wait(timeout=10) is not None  # killed
 
 
 def test_spread_raises_the_items_own_exception(two_workers):
