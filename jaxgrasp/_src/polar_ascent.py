@@ -69,14 +69,14 @@ def _ascend(wrenches, start, target):
         if len(face) < 6:
             edges = (x - face.T @ (face @ x))[:, None]  # x's projection onto the face
             if edges[:, 0] @ edges[:, 0] <= 1e-24 * (x @ x):  # x is normal to the face
-                free = np.linalg.svd(face)[2][len(face)]  # a direction inside it, both ways
-                edges = np.stack([free, -free], axis=1)
+                inside = np.linalg.svd(face)[2][len(face)]  # a direction in it, both ways
+                edges = np.stack([inside, -inside], axis=1)
             x, free = _step(wrenches, slack, x, edges)
         else:
             x, free = _vertex_step(wrenches, slack, np.flatnonzero(active), x)
         if x is None:
             return None  # no edge leads farther: a local maximum (or hidden edges)
-        u = x / np.linalg.norm(x)
+        u = x / np.linalg.norm(x)  # (an unbounded edge: its direction)
         if free or _support(wrenches, u) <= target:
             return u if _support(wrenches, u) <= target else None
     return None
