@@ -274,11 +274,9 @@ def _hull_restart(shared, grasp):
 
     table, first, max_iter = shared
     with jax.enable_x64(True):
-        held = _TABLES
-        if held[0] is not table:
-            held = [table, device_tables(table)]
-            _TABLES[:] = held
-        return hull_optimize(table, grasp, first, max_iter, held[1])
+        if _TABLES[0] is not table:  # a helper process: its first restart makes them
+            _TABLES[:] = [table, device_tables(table)]
+        return hull_optimize(table, grasp, first, max_iter, _TABLES[1])
 
 
 def _assemble(finals, quality, histories, shape):

@@ -35,9 +35,10 @@ CUT_RTOL = 1e-8
 BOUND_SLACK = 1e-12
 
 # Frictional Algorithm 2's proofs that a candidate loses (polar_ascent): a wrench is on the face
-# of the polar being walked when w·x is within this of 1 (the polar's scale: |x| ~ 1/Q); the
-# active wrenches' singular values below this, relative to the largest, count as zero; a wrench
-# blocks a step along d when w·d exceeds this times |d| (the face's own: about 1e-17). None
+# of the polar being walked when w·x is within this of 1 (the polar's scale: |x| ~ 1/Q); a newly
+# active wrench joins the face's span when its part outside the span exceeds this times its
+# norm; a wrench blocks a step along d when w·d exceeds this times |d| (the face's own: about
+# 1e-17). None
 # decides a result: every proof is checked against the wrenches themselves.
 ASCENT_ACTIVE_TOL = 1e-9
 ASCENT_FACE_RTOL = 1e-9
