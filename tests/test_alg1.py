@@ -208,3 +208,65 @@ def test_rank_decision_without_a_certificate_from_the_support_points(knight):
     spans, support = alg1._rank_and_support(knight, model, np.eye(6)[:1])
     assert len(support) == 1
     assert spans == (hull.rank(flat) == 6) and spans
+
+
+def numpy_cone_classes(table, base, normals, u):
+    """(c1, c2_any, c2_all, unsure) of every point in plain NumPy, from cone(S)'s facet normals:
+    the formulas of Algorithm 1 written out over the whole (N, m, 6) table; unsure marks the
+    points with a value within 1e-9 of a threshold (relative to |z| for z), where rounding may
+    decide."""
+    tol = 1e-10
+    if u is None:
+        d = table @ normals.T  # (N, m, F)
+        lo, hi = d.min(axis=-1), d.max(axis=-1)
+        c1, c2 = np.all(hi < tol, axis=1), lo > tol
+        c2_any, c2_all = c2.any(axis=1), c2.all(axis=1)
+        unsure = np.any(np.abs(d - tol) < 1e-9, axis=(1, 2))
+    else:
+        side = table @ u  # (N, m)
+        pair = (side[:, :, None] > tol) & (side[:, None, :] < -tol)
+        z = -side[:, None, :, None] * table[:, :, None, :] + side[:, :, None, None] * table[:, None]
+        d = z @ normals.T  # (N, m, m, F)
+        scale = np.linalg.norm(z, axis=-1)
+        in_c2 = d.min(axis=-1) > tol * scale
+        c1 = np.zeros(len(table), bool)
+        c2_any = np.any(pair & in_c2, axis=(1, 2))
+        c2_all = c2_any & np.all(~pair | in_c2, axis=(1, 2))
+        near = np.abs(d - tol * scale[..., None]) < 1e-9 * scale[..., None]
+        unsure = np.any(pair[..., None] & near, axis=(1, 2, 3))
+        unsure |= np.any(np.abs(np.abs(side) - tol) < 1e-9, axis=1)
+    c1[base], c2_any[base], c2_all[base] = True, False, False
+    return c1, c2_any, c2_all, unsure
+
+
+@pytest.mark.parametrize("fingers,mu", [(4, 0.2), (3, 0.5), (8, 0.0)])
+def test_cone_classification_is_numpys_on_every_point(knight, fingers, mu):
+    # The kernel screens every point (a few facets, or which side of H0 its wrenches lie) and
+    # tests exactly only those that pass: the masks must be those of the plain test of all.
+    from jaxgrasp._src import alg1, hull
+    from jaxgrasp._src.contact import object_wrenches
+    from jaxgrasp._src.sizes import SCREEN_FACETS
+
+    model = jg.ContactModel(fingers, mu=mu, cone_edges=8 if mu else 1)
+    rng = np.random.default_rng(fingers)
+    with jax.enable_x64(True):
+        table = object_wrenches(knight, model)
+        tried = 0
+        while tried < 3:
+            base = rng.choice(knight.n_points, fingers - 1, replace=False)
+            facets = hull.cone_facets(table[base].reshape(-1, 6))
+            if facets is None or len(facets[0]) == 0:
+                continue
+            normals, u = facets
+            assert (u is not None) == (fingers == 3)
+            if u is None and mu:
+                assert len(normals) > 2 * SCREEN_FACETS  # the screen runs
+            c1, c2_any, c2_all, unsure = numpy_cone_classes(table, base, normals, u)
+            assert unsure.mean() < 0.01
+            for mode, c2 in (("any", c2_any), ("all", c2_all)):
+                k1, k2 = alg1.classify_against_cone(knight, model, base, mode)
+                sure = ~unsure
+                np.testing.assert_array_equal(k1[sure], c1[sure])
+                np.testing.assert_array_equal(k2[sure], c2[sure])
+            assert c2_any.any() or c1[~np.isin(np.arange(len(c1)), base)].any()
+            tried += 1

@@ -7,8 +7,8 @@ S nearest to it in wrench space, and the search goes on.
 
 Seven frictionless contacts: S is a 6x6 basis, cone coordinates λ = S^-T w come from one inverse,
 and the whole loop runs in JAX (lax.while_loop; restarts in chunks through lax.map).
-Otherwise cone(S) has facets that Qhull finds (hull of S ∪ {O}); a jitted kernel classifies
-every point against them.
+Otherwise cone(S) has facets that Qhull finds (hull of S ∪ {O}); a jitted kernel screens every
+point against a few of them, and another classifies the points left against all.
 """
 
 from __future__ import annotations
@@ -36,13 +36,15 @@ from jaxgrasp._src.hull import cone_facets, rank
 from jaxgrasp._src.objects import GraspObject
 from jaxgrasp._src.sizes import (
     CLASSIFY_BLOCK,
+    CLASSIFY_CALL,
     MASK_BUDGET,
     RESTART_CHUNK,
+    SCREEN_FACETS,
     SUPPORT_DIRECTIONS,
     bucket,
     pad_points,
 )
-from jaxgrasp._src.tolerances import CLASSIFY_TOL, RANK_RTOL
+from jaxgrasp._src.tolerances import CLASSIFY_TOL, RANK_RTOL, SCREEN_SLACK
 
 # Status codes, one per restart (inside jit a restart reports, it does not raise).
 FOUND, EXHAUSTED, MAX_ITER, NO_FC_POSSIBLE = 0, 1, 2, 3
@@ -239,43 +241,53 @@ def _surface(obj):
     )
 
 
-def _by_point_blocks(classify, model, surface, base):
-    """Runs classify(block (B, m, 6)) -> (c1, c2_any, c2_all) over blocks of points (lax.map),
-    each block's wrenches built from its points and normals, so that neither the wrench table
-    nor the (N, m, F) products against hundreds of facets ever exist at once; then drops S from
-    C2 and adds it to C1. Returns (N',) masks over the padded points."""
+def _by_point_blocks(classify, model, surface, rows):
+    """Runs classify(block (B, m, 6)) -> a tuple of (B,) masks over the points `rows` (R,), R a
+    multiple of CLASSIFY_BLOCK, in blocks (lax.map), each block's wrenches built from its points
+    and normals, so that neither the wrench table nor the (N, m, F) products against hundreds of
+    facets ever exist at once. Returns (R,) masks."""
 
     def one(block):
         points, normals = block
         wrenches = primitive_wrenches(points, normals, surface.center, surface.torque_scale, model)
         return classify(wrenches)
 
-    blocks = tuple(x.reshape(-1, CLASSIFY_BLOCK, 3) for x in (surface.points, surface.normals))
-    c1, c2_any, c2_all = (x.reshape(-1) for x in jax.lax.map(one, blocks))
-    in_s = jnp.zeros(c1.shape[0], bool).at[base].set(True)
-    return c1 | in_s, c2_any & ~in_s, c2_all & ~in_s
+    blocks = tuple(
+        x[rows].reshape(-1, CLASSIFY_BLOCK, 3) for x in (surface.points, surface.normals)
+    )
+    return tuple(x.reshape(-1) for x in jax.lax.map(one, blocks))
 
 
 @functools.partial(jax.jit, static_argnums=0)
-def _classify_cone(model, surface, normals, base):
-    """Points against cone(S) given its facet normals (F, 6), padded by repetition.
+def _classify_cone(model, surface, normals, rows, slack):
+    """The points `rows` against cone(S) given its facet normals (F, 6), padded by repetition.
 
-    Returns (c1, c2_any, c2_all), each (N',) bool over contacts: all wrenches in cone(S);
-    any / all wrenches strictly in C2.
+    Returns (c1, c2_any, c2_all), each (R,) bool: all wrenches in cone(S); any / all wrenches
+    strictly in C2. slack (0.0: exact) loosens each test, so that over a subset of the facets
+    they become necessary conditions of the exact ones over all (the screen).
     """
 
     def classify(w):
         d = jnp.einsum("nmk,fk->nmf", w, normals)
-        in_c2 = jnp.min(d, axis=-1) > CLASSIFY_TOL
-        in_c1 = jnp.max(d, axis=-1) < CLASSIFY_TOL
+        in_c2 = jnp.min(d, axis=-1) > CLASSIFY_TOL - slack
+        in_c1 = jnp.max(d, axis=-1) < CLASSIFY_TOL + slack
         return jnp.all(in_c1, axis=1), jnp.any(in_c2, axis=1), jnp.all(in_c2, axis=1)
 
-    return _by_point_blocks(classify, model, surface, base)
+    return _by_point_blocks(classify, model, surface, rows)
+
+
+def _flat_sides(w, u, slack):
+    """(B, m) side of H0 = u^⊥ of each wrench, and (B, m, m) the pairs (i, j) with w_i strictly
+    above H0 and w_j strictly below (loosened by slack)."""
+    side = w @ u  # (B, m)
+    pair = (side[:, :, None] > CLASSIFY_TOL - slack) & (side[:, None, :] < slack - CLASSIFY_TOL)
+    return side, pair
 
 
 @functools.partial(jax.jit, static_argnums=0)
-def _classify_flat_cone(model, surface, normals, u, base):
-    """Points against a cone(S) that spans only the hyperplane H0 = u^⊥ (two frictional fingers).
+def _classify_flat_cone(model, surface, normals, u, rows):
+    """The points `rows` against a cone(S) that spans only the hyperplane H0 = u^⊥ (two
+    frictional fingers).
 
     A contact's wrenches w_i, w_j on opposite sides of H0 combine into z = (-u·w_j) w_i +
     (u·w_i) w_j in H0. The cone of S and the contact is the cone of S, the z and the wrenches
@@ -284,14 +296,13 @@ def _classify_flat_cone(model, surface, normals, u, base):
 
     Args:
       model: the ContactModel; surface: _Surface; normals: (F, 6) facets of cone(S) inside H0;
-        u: (6,); base: (k,).
+        u: (6,); rows: (R,) points.
     Returns:
-      (c1, c2_any, c2_all) as _classify_cone; c1 is S itself (nothing else is ruled out).
+      (c1, c2_any, c2_all) as _classify_cone; c1 is empty (S itself: the caller's).
     """
 
     def classify(w):
-        side = w @ u  # (B, m)
-        pair = (side[:, :, None] > CLASSIFY_TOL) & (side[:, None, :] < -CLASSIFY_TOL)
+        side, pair = _flat_sides(w, u, 0.0)
         z = (
             -side[:, None, :, None] * w[:, :, None, :] + side[:, :, None, None] * w[:, None, :, :]
         )  # (B, m, m, 6)
@@ -302,7 +313,19 @@ def _classify_flat_cone(model, surface, normals, u, base):
         all_c2 = any_c2 & jnp.all(~pair | in_c2, axis=(1, 2))
         return jnp.zeros_like(any_c2), any_c2, all_c2
 
-    return _by_point_blocks(classify, model, surface, base)
+    return _by_point_blocks(classify, model, surface, rows)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _straddles(model, surface, u, rows, slack):
+    """A necessary condition of _classify_flat_cone's c2_any (and so of c2_all), (R,) bool: the
+    point has a wrench above H0 and one below (loosened by slack). 39% of the knight's points
+    for one 3-finger base; a screen of the facets as well gained little more."""
+
+    def classify(w):
+        return (jnp.any(_flat_sides(w, u, slack)[1], axis=(1, 2)),)
+
+    return _by_point_blocks(classify, model, surface, rows)
 
 
 # _replace_nearest in two calls, for the host loop of the general case: the mean wrenches it
@@ -345,18 +368,39 @@ def classify_against_cone(obj, model, base, mode, surface=None):
         return in_s, both & ~in_s
     surface = _surface(obj) if surface is None else surface
     padded = jnp.asarray(np.resize(normals, (bucket(len(normals)), 6)))
+    every = np.arange(len(surface.points))
     if u is None:
-        out = compilation.run(_classify_cone, surface, padded, jnp.asarray(base), static=(model,))
+
+        def exact(rows):
+            return compilation.run(_classify_cone, surface, padded, rows, 0.0, static=(model,))
+
+        screen = None
+        if len(normals) > 2 * SCREEN_FACETS:  # SCREEN_FACETS spread over Qhull's list
+            spread = np.linspace(0, len(normals) - 1, SCREEN_FACETS).astype(np.int64)
+            screen = compilation.run(
+                _classify_cone, surface, normals[spread], every, SCREEN_SLACK, static=(model,)
+            )[:2]
     else:
-        out = compilation.run(
-            _classify_flat_cone,
-            surface,
-            padded,
-            jnp.asarray(u),
-            jnp.asarray(base),
-            static=(model,),
-        )
-    c1, c2_any, c2_all = (np.asarray(x)[:n_points] for x in out)
+        u = jnp.asarray(u)
+
+        def exact(rows):
+            return compilation.run(_classify_flat_cone, surface, padded, u, rows, static=(model,))
+
+        screen = compilation.run(_straddles, surface, u, every, SCREEN_SLACK, static=(model,))
+    masks = np.zeros((3, n_points), bool)
+    if screen is None:
+        masks[:] = np.asarray(exact(every))[:, :n_points]
+    else:
+        # The screen, a necessary condition of each mask, leaves the points that may be in C1
+        # or C2 (1-20% with four fingers on the knight and the YCB drill, about 40% with
+        # three); the exact test meets only those, CLASSIFY_CALL at a time (one compiled
+        # shape). A point's masks do not depend on the points beside it.
+        rows = np.flatnonzero(np.any([np.asarray(x)[:n_points] for x in screen], axis=0))
+        for start in range(0, len(rows), CLASSIFY_CALL):
+            part = rows[start : start + CLASSIFY_CALL]
+            masks[:, part] = np.asarray(exact(np.resize(part, CLASSIFY_CALL)))[:, : len(part)]
+    c1, c2_any, c2_all = masks
+    c1[base], c2_any[base], c2_all[base] = True, False, False
     return c1, c2_any if mode == "any" else c2_all
 
 

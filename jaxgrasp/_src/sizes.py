@@ -20,6 +20,15 @@ POINT_ALIGN = 128
 # products against hundreds of facets never exist for all points at once.
 CLASSIFY_BLOCK = 64
 
+# Algorithm 1, cone classification: facets of cone(S) (spread over Qhull's list) in the screen
+# that leaves the points that may be in C1 or C2 to the exact test against all of them (with
+# four fingers the cone has 150-340 facets; 32 left 1-20% of the knight's points).
+SCREEN_FACETS = 32
+
+# Algorithm 1, cone classification: the points that pass the screen meet the exact test this
+# many at a time (a multiple of CLASSIFY_BLOCK; one compiled shape whatever their number).
+CLASSIFY_CALL = 512
+
 # Passes over every wrench on the host (Algorithm 1's feasibility check): points per block, so
 # that the (N, m, 6) table of all of them is never built (127 MB at 330k points and 8 cone
 # edges; a block of 4,096 is 1.5 MB).

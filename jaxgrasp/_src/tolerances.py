@@ -8,6 +8,11 @@ the torque scale, so every coordinate of a primitive wrench lies in [-1, 1].
 # than this to a hyperplane are on it, hence in neither C1 nor C2 (strictness of force closure).
 CLASSIFY_TOL = 1e-10
 
+# Algorithm 1's screen before the exact classification (alg1.classify_against_cone) passes a
+# point within this much of each test, so that its own rounding never drops a point the exact
+# test keeps.
+SCREEN_SLACK = 1e-9
+
 # A grasp is force closure when its largest-ball radius exceeds this: the origin must be
 # strictly inside the hull, not on a facet.
 FC_TOL = 1e-12
