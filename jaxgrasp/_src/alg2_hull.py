@@ -19,6 +19,7 @@ H0 to give force closure at all. Those two directions join the bound's.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import itertools
 import typing
@@ -33,6 +34,7 @@ from jaxgrasp._src.polar_ascent import short_direction
 from jaxgrasp._src.sizes import (
     BOUND_BLOCK,
     BOUND_CALL,
+    BOUND_FIRST_BLOCK,
     BOUND_FIRST_PASS,
     CUT_BLOCK,
     CUTS_PER_HULL,
@@ -101,23 +103,25 @@ def _rest_support(own, directions, facet_contacts):
     return np.stack([np.max(np.delete(support, j, axis=0), axis=0) for j in facet_contacts])
 
 
-@jax.jit
-def _bounds_kernel(table, candidates, directions, rest):
+@functools.partial(jax.jit, static_argnums=0)
+def _bounds_kernel(block, table, candidates, directions, rest):
     """Upper bounds on candidate qualities, min_u max(rest_j(u), h_c(u)).
 
     Args:
-      table: (N, m, 6) wrenches; candidates: (C,) point indices, C a multiple of BOUND_BLOCK.
-      directions: (U, 6) unit directions; rest: (J, U) support of the grasp without contact j.
+      block: candidates per step; table: (N, m, 6) wrenches; candidates: (C,) point indices, C
+      a multiple of block; directions: (U, 6) unit directions; rest: (J, U) support of the
+      grasp without contact j.
     Returns:
       (C, J) bounds. Blocks of candidates keep the (C, m, U) products out of memory (for
-      thousands of candidates and directions they would take a large share of memory).
+      thousands of candidates and directions they would take a large share of memory); each
+      candidate's bounds do not depend on the block it is in.
     """
 
-    def block(idx):
+    def one(idx):
         support = jnp.max(jnp.einsum("cmk,uk->cmu", table[idx], directions), axis=1)  # (B, U)
         return jnp.min(jnp.maximum(rest[None, :, :], support[:, None, :]), axis=-1)  # (B, J)
 
-    return jax.lax.map(block, candidates.reshape(-1, BOUND_BLOCK)).reshape(-1, rest.shape[0])
+    return jax.lax.map(one, candidates.reshape(-1, block)).reshape(-1, rest.shape[0])
 
 
 class DeviceTables(typing.NamedTuple):
@@ -145,15 +149,23 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers, call=BOUND_CA
     in the table's precision (directions and rest are cast to it).
 
     Padding by repetition changes no min or max, and keeps the compiled shapes few: U to a
-    power of two, J to the number of fingers, the candidates to a power of two up to `call`
-    per call (each call costs about 0.15 ms besides its work)."""
+    power of two, J to the number of fingers, the candidates to a power of two, or a multiple
+    of the block, up to `call` per call (each call costs about 0.15 ms besides its work). Few
+    directions take blocks of up to BOUND_FIRST_BLOCK candidates: the first pass over 4,096
+    candidates and 64 directions took 2.0 ms in blocks of 128, 1.1 ms in blocks of 1,024 (each
+    step of the kernel's loop costs its own)."""
     n_rest, u = len(rest), bucket(max(len(directions), 32))
     padded = np.resize(directions, (u, 6)).astype(table_j.dtype)
     rest = np.resize(np.resize(rest.T, (u, n_rest)).T, (fingers, u)).astype(table_j.dtype)
     call = min(call, max(BOUND_BLOCK, bucket(len(candidates))))
+    block = min(call, BOUND_BLOCK if u > BOUND_FIRST_PASS else BOUND_FIRST_BLOCK)
+    call = min(call, -(-len(candidates) // block) * block)  # 2,446 candidates: 3,072, not 4,096
     calls = np.resize(candidates, -(-len(candidates) // call) * call).reshape(-1, call)
     # NumPy arguments: the executable takes them faster than jnp.asarray makes them (0.25 ms)
-    out = [compilation.run(_bounds_kernel, table_j, idx, padded, rest) for idx in calls]
+    out = [
+        compilation.run(_bounds_kernel, table_j, idx, padded, rest, static=(block,))
+        for idx in calls
+    ]
     return np.concatenate([np.asarray(o) for o in out])[: len(candidates), :n_rest].astype(float)
 
 

@@ -43,12 +43,14 @@ SUPPORT_DIRECTIONS = 32
 MASK_BUDGET = 1 << 26
 
 # Frictional Algorithm 2 bounds: candidates per step of the kernel (its (block, edges, directions)
-# products stay small; also the rows made exact at a time as the search reaches them), the most
+# products stay small; also the rows made exact at a time as the search reaches them), and per
+# step of its first pass (few directions: larger steps, as each step costs its own), the most
 # candidates per call (fewer calls: each costs about 0.15 ms besides its work), the directions of
 # the kernel's first, cheap pass, the candidates whose deciding directions choose them, and, per
 # replaceable contact, the directions of the NumPy prefilter before it (three fingers: the rests'
 # ±u0 among them, which most candidates do not straddle).
 BOUND_BLOCK = 128
+BOUND_FIRST_BLOCK = 1024
 BOUND_CALL = 4096
 BOUND_FIRST_PASS = 64
 DECIDING_SAMPLE = 64
