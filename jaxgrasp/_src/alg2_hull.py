@@ -197,12 +197,12 @@ def candidate_bounds(
     on it, so cheap passes over a few put most candidates at or below threshold: with three
     fingers, each column's PREFILTER_DIRECTIONS of least rest support (the rests' ±u0 among
     them) in NumPy for every candidate; then, where enough candidates and directions are left,
-    BOUND_FIRST_PASS deciding directions (`_deciding_directions`) in the kernel (three fingers
-    have about 200 directions, where that pass cost more than it saved), in float32 with
-    DeviceTables' margin. The exact bounds of
-    the rest are computed only as the search reaches them (`in_bound_order`): "first" usually
-    stops within a few of thousands. (With four fingers the prefilter kept 95% of the knight's
-    candidates, and cost W6 5%.)
+    BOUND_FIRST_PASS deciding directions (`_deciding_directions`) in the kernel, in float32
+    with DeviceTables' margin (three fingers have about 200 directions: that pass cuts the
+    blocks of exact bounds the search makes from 7.1 to 2.8 an iteration on the knight). The
+    exact bounds of the rest are computed only as the search reaches them (`in_bound_order`):
+    "first" usually stops within a few of thousands. (With four fingers the prefilter kept 95%
+    of the knight's candidates, and cost W6 5%.)
 
     Args:
       tables: DeviceTables of the (N, m, 6) wrenches; own: (n, m, 6) the grasp's wrenches;
@@ -229,7 +229,7 @@ def candidate_bounds(
         support = np.max(candidate_wrenches @ directions[few].T, axis=1)  # (C, K)
         bounds = np.min(np.maximum(rest[None, :, few], support[:, None, :]), axis=-1)
     rows = np.flatnonzero(np.max(bounds, axis=1) > threshold)
-    if len(rows) > 2 * BOUND_BLOCK and len(directions) > 4 * BOUND_FIRST_PASS:
+    if len(rows) > 2 * BOUND_BLOCK and len(directions) > 2 * BOUND_FIRST_PASS:
         deciding = _deciding_directions(
             candidate_wrenches[rows], directions, rest, BOUND_FIRST_PASS
         )
