@@ -96,10 +96,22 @@ def _directions(table, grasp, facet_contacts, current_hull, cache=None):
     return normals[np.sort(first)]
 
 
+def _supports(wrenches, directions):
+    """(C, U) h_c(u) = max_i w_ci·u of (C, m, 6) wrenches on (U, 6) directions, in NumPy: one
+    matrix product and m - 1 maxima, the same numbers as np.max(wrenches @ directions.T,
+    axis=1) in a third of its time (its reduction over the middle axis is slow: 1.24 against
+    0.46 ms for 2,744 candidates, 8 edges and 12 directions)."""
+    products = (wrenches.reshape(-1, 6) @ directions.T).reshape(*wrenches.shape[:2], -1)
+    support = products[:, 0].copy()
+    for k in range(1, wrenches.shape[1]):
+        np.maximum(support, products[:, k], out=support)
+    return support
+
+
 def _rest_support(own, directions, facet_contacts):
     """(J, U) rest_j(u): the support of the grasp's (n, m, 6) wrenches without contact
     facet_contacts[j], on (U, 6) directions."""
-    support = np.max(own @ directions.T, axis=1)  # (n, U)
+    support = _supports(own, directions)  # (n, U)
     return np.stack([np.max(np.delete(support, j, axis=0), axis=0) for j in facet_contacts])
 
 
@@ -179,7 +191,7 @@ def _deciding_directions(candidate_wrenches, directions, rest, count):
     before) left thousands.
     """
     pick = np.linspace(0, len(candidate_wrenches) - 1, DECIDING_SAMPLE).astype(np.int64)
-    support = np.max(candidate_wrenches[pick] @ directions.T, axis=1)  # (S, U)
+    support = _supports(candidate_wrenches[pick], directions)  # (S, U)
     deciding = np.argmin(np.maximum(rest[None], support[:, None]), axis=-1)  # (S, J)
     counts = np.bincount(deciding.ravel(), minlength=len(directions))
     return np.sort(np.argsort(-counts, kind="stable")[:count])
@@ -226,7 +238,7 @@ def candidate_bounds(
     if len(own) == 3:  # the rests are two contacts, with support 0 along their ±u0
         # each replaceable contact's own nearest directions, so that every column is constrained
         few = np.unique(np.argsort(rest, axis=1, kind="stable")[:, :PREFILTER_DIRECTIONS])
-        support = np.max(candidate_wrenches @ directions[few].T, axis=1)  # (C, K)
+        support = _supports(candidate_wrenches, directions[few])  # (C, K)
         bounds = np.min(np.maximum(rest[None, :, few], support[:, None, :]), axis=-1)
     rows = np.flatnonzero(np.max(bounds, axis=1) > threshold)
     if len(rows) > 2 * BOUND_BLOCK and len(directions) > 2 * BOUND_FIRST_PASS:
@@ -328,7 +340,7 @@ class _Cuts:
         shape = (len(wrenches),) if cols is not None else (len(wrenches), len(self.rest))
         if len(directions) == 0:
             return np.full(shape, np.inf)
-        support = np.max(wrenches @ directions.T, axis=1)  # (B, K)
+        support = _supports(wrenches, directions)  # (B, K)
         if cols is None:
             return np.min(np.maximum(self.rest[None, :, start:], support[:, None, :]), axis=-1)
         return np.min(np.maximum(self.rest[cols, start:], support), axis=1)
