@@ -96,16 +96,21 @@ def _directions(table, grasp, facet_contacts, current_hull, cache=None):
     return normals[np.sort(first)]
 
 
+def _edge_max(values):
+    """(C, ...) the maximum over axis 1 of (C, m, ...) values (one per cone edge), as m - 1
+    elementwise maxima: the same numbers as np.max(values, axis=1), in a third to a half of
+    its time (NumPy's reduction over a short axis is slow: 1.24 against 0.46 ms for 2,744
+    candidates' supports on 8 edges and 12 directions, 1.27 against 0.64 ms for Ω_C on the
+    YCB drill)."""
+    out = values[:, 0].copy()
+    for k in range(1, values.shape[1]):
+        np.maximum(out, values[:, k], out=out)
+    return out
+
+
 def _supports(wrenches, directions):
-    """(C, U) h_c(u) = max_i w_ci·u of (C, m, 6) wrenches on (U, 6) directions, in NumPy: one
-    matrix product and m - 1 maxima, the same numbers as np.max(wrenches @ directions.T,
-    axis=1) in a third of its time (its reduction over the middle axis is slow: 1.24 against
-    0.46 ms for 2,744 candidates, 8 edges and 12 directions)."""
-    products = (wrenches.reshape(-1, 6) @ directions.T).reshape(*wrenches.shape[:2], -1)
-    support = products[:, 0].copy()
-    for k in range(1, wrenches.shape[1]):
-        np.maximum(support, products[:, k], out=support)
-    return support
+    """(C, U) h_c(u) = max_i w_ci·u of (C, m, 6) wrenches on (U, 6) directions."""
+    return _edge_max((wrenches.reshape(-1, 6) @ directions.T).reshape(*wrenches.shape[:2], -1))
 
 
 def _rest_support(own, directions, facet_contacts):
@@ -406,9 +411,7 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
     while quality > 0 and len(history) <= max_iter:
         plane, facet_contacts = closest_facet(current, edges)
         # Ω_C; as one matrix-vector product (1.7 times faster than the stacked one)
-        beyond = (
-            np.max((every_wrench @ plane[:6]).reshape(-1, edges), axis=1) + plane[6] > CLASSIFY_TOL
-        )
+        beyond = _edge_max((every_wrench @ plane[:6]).reshape(-1, edges)) + plane[6] > CLASSIFY_TOL
         beyond[grasp] = False
         candidates = np.flatnonzero(beyond)
         if len(candidates) == 0:
