@@ -114,6 +114,21 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(knight, 
             assert np.count_nonzero(qualities) >= 3
 
 
+@pytest.mark.parametrize("edges", [4, 8])
+def test_edge_maxima_are_numpys_bit_for_bit(knight, edges):
+    # The NumPy supports of frictional Algorithm 2 (prefilter, deciding directions, cuts, Ω_C)
+    # must be the numbers np.max gives, or the ceilings would drift from the exact bounds.
+    model = jg.ContactModel(4, mu=0.5, cone_edges=edges)
+    with jax.enable_x64(True):
+        table = object_wrenches(knight, model)[:1000]
+    directions = np.random.default_rng(edges).normal(size=(37, 6))
+    want = np.max(table @ directions.T, axis=1)
+    assert np.array_equal(alg2_hull._supports(table, directions), want)
+    values = (table.reshape(-1, 6) @ directions[0]).reshape(-1, edges)
+    assert np.array_equal(alg2_hull._edge_max(values), np.max(values, axis=1))
+    assert np.array_equal(alg2_hull._edge_max(values[:, :1]), values[:, 0])  # one edge
+
+
 @pytest.mark.parametrize("shape", [(7, 3), (400, 4), (3000, 2)])
 def test_in_bound_order_is_a_stable_argsort_made_lazily(shape):
     """The candidates come in the order of NumPy's stable argsort of their exact bounds (ties,
