@@ -245,7 +245,7 @@ def test_cone_classification_is_numpys_on_every_point(knight, fingers, mu):
     # tests exactly only those that pass: the masks must be those of the plain test of all.
     from jaxgrasp._src import alg1, hull
     from jaxgrasp._src.contact import object_wrenches
-    from jaxgrasp._src.sizes import SCREEN_FACETS
+    from jaxgrasp._src.sizes import CONE_SCREEN_FACETS
 
     model = jg.ContactModel(fingers, mu=mu, cone_edges=8 if mu else 1)
     rng = np.random.default_rng(fingers)
@@ -260,7 +260,7 @@ def test_cone_classification_is_numpys_on_every_point(knight, fingers, mu):
             normals, u = facets
             assert (u is not None) == (fingers == 3)
             if u is None and mu:
-                assert len(normals) > 2 * SCREEN_FACETS  # the screen runs
+                assert len(normals) > 2 * CONE_SCREEN_FACETS  # the screen runs
             c1, c2_any, c2_all, unsure = numpy_cone_classes(table, base, normals, u)
             assert unsure.mean() < 0.01
             for mode, c2 in (("any", c2_any), ("all", c2_all)):

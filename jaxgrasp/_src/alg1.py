@@ -37,14 +37,14 @@ from jaxgrasp._src.objects import GraspObject
 from jaxgrasp._src.sizes import (
     CLASSIFY_BLOCK,
     CLASSIFY_CALL,
+    CONE_SCREEN_FACETS,
     MASK_BUDGET,
     RESTART_CHUNK,
-    SCREEN_FACETS,
     SUPPORT_DIRECTIONS,
     bucket,
     pad_points,
 )
-from jaxgrasp._src.tolerances import CLASSIFY_TOL, RANK_RTOL, SCREEN_SLACK
+from jaxgrasp._src.tolerances import CLASSIFY_TOL, CONE_SCREEN_SLACK, RANK_RTOL
 
 # Status codes, one per restart (inside jit a restart reports, it does not raise).
 FOUND, EXHAUSTED, MAX_ITER, NO_FC_POSSIBLE = 0, 1, 2, 3
@@ -375,10 +375,10 @@ def classify_against_cone(obj, model, base, mode, surface=None):
             return compilation.run(_classify_cone, surface, padded, rows, 0.0, static=(model,))
 
         screen = None
-        if len(normals) > 2 * SCREEN_FACETS:  # SCREEN_FACETS spread over Qhull's list
-            spread = np.linspace(0, len(normals) - 1, SCREEN_FACETS).astype(np.int64)
+        if len(normals) > 2 * CONE_SCREEN_FACETS:  # CONE_SCREEN_FACETS spread over Qhull's list
+            spread = np.linspace(0, len(normals) - 1, CONE_SCREEN_FACETS).astype(np.int64)
             screen = compilation.run(
-                _classify_cone, surface, normals[spread], every, SCREEN_SLACK, static=(model,)
+                _classify_cone, surface, normals[spread], every, CONE_SCREEN_SLACK, static=(model,)
             )[:2]
     else:
         u = jnp.asarray(u)
@@ -386,7 +386,7 @@ def classify_against_cone(obj, model, base, mode, surface=None):
         def exact(rows):
             return compilation.run(_classify_flat_cone, surface, padded, u, rows, static=(model,))
 
-        screen = compilation.run(_straddles, surface, u, every, SCREEN_SLACK, static=(model,))
+        screen = compilation.run(_straddles, surface, u, every, CONE_SCREEN_SLACK, static=(model,))
     masks = np.zeros((3, n_points), bool)
     if screen is None:
         masks[:] = np.asarray(exact(every))[:, :n_points]

@@ -23,7 +23,7 @@ CLASSIFY_BLOCK = 64
 # Algorithm 1, cone classification: facets of cone(S) (spread over Qhull's list) in the screen
 # that leaves the points that may be in C1 or C2 to the exact test against all of them (with
 # four fingers the cone has 150-340 facets; 32 left 1-20% of the knight's points).
-SCREEN_FACETS = 32
+CONE_SCREEN_FACETS = 32
 
 # Algorithm 1, cone classification: the points that pass the screen meet the exact test this
 # many at a time (a multiple of CLASSIFY_BLOCK; one compiled shape whatever their number).

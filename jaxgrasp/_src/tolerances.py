@@ -11,7 +11,7 @@ CLASSIFY_TOL = 1e-10
 # Algorithm 1's screen before the exact classification (alg1.classify_against_cone) passes a
 # point within this much of each test, so that its own rounding never drops a point the exact
 # test keeps.
-SCREEN_SLACK = 1e-9
+CONE_SCREEN_SLACK = 1e-9
 
 # A grasp is force closure when its largest-ball radius exceeds this: the origin must be
 # strictly inside the hull, not on a facet.
@@ -43,8 +43,7 @@ BOUND_SLACK = 1e-12
 # of the polar being walked when w·x is within this of 1 (the polar's scale: |x| ~ 1/Q); a newly
 # active wrench joins the face's span when its part outside the span exceeds this times its
 # norm; a wrench blocks a step along d when w·d exceeds this times |d| (the face's own: about
-# 1e-17). None
-# decides a result: every proof is checked against the wrenches themselves.
+# 1e-17). None decides a result: every proof is checked against the wrenches themselves.
 ASCENT_ACTIVE_TOL = 1e-9
 ASCENT_FACE_RTOL = 1e-9
 ASCENT_BLOCK_TOL = 1e-12
