@@ -127,6 +127,26 @@ def test_edge_maxima_are_numpys_bit_for_bit(knight, edges):
     values = (table.reshape(-1, 6) @ directions[0]).reshape(-1, edges)
     assert np.array_equal(alg2_hull._edge_max(values), np.max(values, axis=1))
     assert np.array_equal(alg2_hull._edge_max(values[:, :1]), values[:, 0])  # one edge
+    few = table[:4]  # a grasp's own contacts: np.max itself
+    assert np.array_equal(alg2_hull._supports(few, directions), np.max(few @ directions.T, axis=1))
+
+
+@pytest.mark.parametrize("fingers", [3, 4, 5])
+def test_rest_support_is_the_maximum_over_the_other_contacts(fingers):
+    """rest_j(u), the support of a grasp without contact j, from the largest and second
+    largest support: the numbers of a plain maximum over the other contacts, ties included
+    (a contact given twice, and every support equal along one direction)."""
+    rng = np.random.default_rng(fingers)
+    own = rng.normal(size=(fingers, 8, 6))
+    own[1] = own[0]
+    directions = rng.normal(size=(40, 6))
+    directions[3] = 0.0
+    for facet_contacts in [list(range(fingers)), [1], [fingers - 1, 0]]:
+        for u in [directions, directions[5:6]]:  # the bound's directions, and a cut's one
+            support = np.max(own @ u.T, axis=1)  # (n, U)
+            others = [[i for i in range(fingers) if i != j] for j in facet_contacts]
+            want = np.stack([np.max(support[rows], axis=0) for rows in others])
+            assert np.array_equal(alg2_hull._rest_support(own, u, facet_contacts), want)
 
 
 @pytest.mark.parametrize("shape", [(7, 3), (400, 4), (3000, 2)])

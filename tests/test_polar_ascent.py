@@ -89,11 +89,14 @@ def test_degenerate_vertices_are_walked(knight, monkeypatch):
     the quality for most grasps from random starts."""
     from jaxgrasp._src import polar_ascent
 
-    degenerate = []
-    independent = polar_ascent._independent
-    monkeypatch.setattr(
-        polar_ascent, "_independent", lambda rows: degenerate.append(len(rows)) or independent(rows)
-    )
+    degenerate = []  # the tight rows at each vertex the walks step from
+    vertex_step = polar_ascent._vertex_step
+
+    def counted(wrenches, slack, active, x, basis):
+        degenerate.append(len(active))
+        return vertex_step(wrenches, slack, active, x, basis)
+
+    monkeypatch.setattr(polar_ascent, "_vertex_step", counted)
     model = jg.ContactModel(4, mu=0.5, cone_edges=8)
     grasps = jg.find_fc_grasps(knight, model, restarts=6, seed=1).grasps
     opt = jg.optimize(knight, model, grasps, strategy="first", max_iter=4)

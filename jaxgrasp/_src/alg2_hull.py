@@ -101,7 +101,9 @@ def _edge_max(values):
     elementwise maxima: the same numbers as np.max(values, axis=1), in a third to a half of
     its time (NumPy's reduction over a short axis is slow: 1.24 against 0.46 ms for 2,744
     candidates' supports on 8 edges and 12 directions, 1.27 against 0.64 ms for Ω_C on the
-    YCB drill)."""
+    YCB drill). A few rows (a grasp's own contacts) are faster in np.max itself."""
+    if len(values) < 32:
+        return np.max(values, axis=1)
     out = values[:, 0].copy()
     for k in range(1, values.shape[1]):
         np.maximum(out, values[:, k], out=out)
@@ -117,7 +119,16 @@ def _rest_support(own, directions, facet_contacts):
     """(J, U) rest_j(u): the support of the grasp's (n, m, 6) wrenches without contact
     facet_contacts[j], on (U, 6) directions."""
     support = _supports(own, directions)  # (n, U)
-    return np.stack([np.max(np.delete(support, j, axis=0), axis=0) for j in facet_contacts])
+    # Without contact j, the maximum over the others: the largest support where j does not
+    # give it, else the second largest (a few calls whatever J: np.delete per row took most of
+    # the time of a cut, which adds one direction)
+    top = np.argmax(support, axis=0)
+    columns = np.arange(support.shape[1])
+    largest = support[top, columns]
+    others = support.copy()
+    others[top, columns] = -np.inf
+    second = np.max(others, axis=0)
+    return np.where(top == np.asarray(facet_contacts)[:, None], second, largest)
 
 
 @functools.partial(jax.jit, static_argnums=0)

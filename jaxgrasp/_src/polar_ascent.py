@@ -10,10 +10,14 @@ is the vertex u/d of P, so the facets nearest the origin are the vertices of P f
 it. |x| is convex, so from any point of P it grows along some edge unless the point is a local
 maximum; the ascent walks from x = u0/h_W(u0), along the face it lies on while that face is not
 a vertex, then from vertex to vertex along the edge that ends farthest, until 1/|x| (which is
-h_W(x/|x|)) reaches the target or no edge leads farther. A local maximum need not be the global
-one, and degenerate vertices (one contact's m coplanar wrenches) hide edges, so the search can
-fail: the caller then builds the hull. It never errs: whatever the walk, the direction it
-returns has its support computed from W, and the caller compares that with the target.
+h_W(x/|x|)) reaches the target or no edge leads farther. The face is kept as the projector onto
+the span of the rows tight so far (Gram–Schmidt, largest remainder first); the six rows that
+complete it are the first vertex's basis, and each vertex step swaps the blocking row in for the
+one whose edge it took, as the simplex method pivots, so no vertex needs a factorisation of its
+tight rows. A local maximum need not be the global one, and degenerate vertices (one contact's m
+coplanar wrenches) hide edges, so the search can fail: the caller then builds the hull. It never
+errs: whatever the walk, the direction it returns has its support computed from W, and the
+caller compares that with the target.
 
 An edge no row of W blocks means P is unbounded: the origin is not inside CH(W), and the edge
 direction d has W d <= 0, a quality of 0.
@@ -21,8 +25,9 @@ direction d has W d <= 0, a quality of 0.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-import scipy.linalg
 
 from jaxgrasp._src.tolerances import ASCENT_ACTIVE_TOL, ASCENT_BLOCK_TOL, ASCENT_FACE_RTOL
 
@@ -49,70 +54,112 @@ def short_direction(wrenches, directions, target):
     return _ascend(wrenches, start, target)
 
 
-def _support(wrenches, u):
-    return float(np.max(wrenches @ u))
-
-
 def _ascend(wrenches, start, target):
     """The walk from one start: a unit u with h_W(u) <= target, or None."""
-    h = _support(wrenches, start)
+    wx = wrenches @ start
+    h = float(np.max(wx))
     if h <= target:
         return start
-    x = start / h
-    face, seen = np.zeros((0, 6)), np.zeros(len(wrenches), bool)  # face: orthonormal rows
+    x, wx = start / h, wx / h
+    walk = _Face(wrenches)
     for _ in range(ASCENT_STEPS):
-        slack = 1.0 - wrenches @ x
+        slack = 1.0 - wx
         active = slack <= ASCENT_ACTIVE_TOL
-        if len(face) < 6:  # the active rows' span, grown by the rows that became active
-            face = _grow(face, wrenches[active & ~seen])
-            seen |= active
-        if len(face) < 6:
-            edges = (x - face.T @ (face @ x))[:, None]  # x's projection onto the face
-            if edges[:, 0] @ edges[:, 0] <= 1e-24 * (x @ x):  # x is normal to the face
-                inside = np.linalg.svd(face)[2][len(face)]  # a direction in it, both ways
-                edges = np.stack([inside, -inside], axis=1)
-            x, free = _step(wrenches, slack, x, edges)
+        if len(walk.basis) < 6:
+            walk.grow(active)
+        if len(walk.basis) < 6:
+            x, free = walk.face_step(slack, x)
         else:
-            x, free = _vertex_step(wrenches, slack, np.flatnonzero(active), x)
+            x, free = _vertex_step(wrenches, slack, np.flatnonzero(active), x, walk.basis)
         if x is None:
             return None  # no edge leads farther: a local maximum (or hidden edges)
-        u = x / np.linalg.norm(x)  # (an unbounded edge: its direction)
-        if free or _support(wrenches, u) <= target:
-            return u if _support(wrenches, u) <= target else None
+        norm = math.sqrt(float(x @ x))
+        if not free:
+            wx = wrenches @ x  # the next step's slack, and h_W(x / |x|) = max(W x) / |x|
+            if float(np.max(wx)) > target * norm * (1 + 1e-12):
+                continue
+        u = x / norm  # (an unbounded edge: its direction)
+        return u if float(np.max(wrenches @ u)) <= target else None  # u's own support decides
     return None
 
 
-def _grow(face, rows):
-    """The orthonormal (r, 6) face extended by the (a, 6) rows that leave its span."""
-    for row in rows:
-        rest = row - face.T @ (face @ row)
-        norm = np.linalg.norm(rest)
-        if norm > ASCENT_FACE_RTOL * np.linalg.norm(row):
-            face = np.vstack([face, rest / norm])
-    return face
+class _Face:
+    """The face of the polar a walk is on: the span of the rows of W tight so far, as an
+    orthonormal basis and its projector, and the rows that made it (the first vertex's basis)."""
+
+    def __init__(self, wrenches):
+        self.wrenches = wrenches
+        self.norms2 = np.einsum("ij,ij->i", wrenches, wrenches)
+        self.seen = np.zeros(len(wrenches), bool)
+        self.projector = np.zeros((6, 6))
+        self.rows, self.basis = [], []
+
+    def grow(self, active):
+        """Adds the newly tight rows that leave the span, the largest remainder first (one
+        row, the usual case, without the pivoting)."""
+        new = np.flatnonzero(active & ~self.seen)
+        self.seen |= active
+        if len(new) == 0:
+            return
+        rows = self.wrenches[new]
+        rests = rows - rows @ self.projector
+        n2 = np.einsum("ij,ij->i", rests, rests)
+        floor = ASCENT_FACE_RTOL**2 * self.norms2[new]
+        while len(self.basis) < 6:
+            i = int(np.argmax(n2 - floor)) if len(new) > 1 else 0
+            if n2[i] <= floor[i]:
+                return
+            e = rests[i] / math.sqrt(float(n2[i]))
+            self.projector += np.multiply.outer(e, e)
+            self.rows.append(e)
+            self.basis.append(int(new[i]))
+            if len(new) == 1:
+                return
+            floor[i] = np.inf
+            rests -= np.multiply.outer(rests @ e, e)
+            n2 = np.einsum("ij,ij->i", rests, rests)
+
+    def face_step(self, slack, x):
+        """_step along x's projection onto the face (which keeps its rows tight and takes x
+        farther), or both ways along a direction in it when x is normal to it."""
+        d = x - self.projector @ x
+        dd = float(d @ d)
+        if dd <= 1e-24 * float(x @ x):
+            inside = np.linalg.svd(np.array(self.rows))[2][len(self.rows)]
+            return _step(self.wrenches, slack, x, np.stack([inside, -inside], axis=1))[:2]
+        along = self.wrenches @ d
+        blocked = along > ASCENT_BLOCK_TOL * math.sqrt(dd)
+        if not blocked.any():  # P is unbounded along d: W d <= 0, the origin is not inside
+            return d, True
+        end = x + float(np.min(np.maximum(slack[blocked], 0.0) / along[blocked])) * d
+        if float(end @ end) <= float(x @ x) * (1 + 1e-12):
+            return None, False
+        return end, False
 
 
-def _vertex_step(wrenches, slack, active, x):
-    """From a vertex x, the farthest end of the edges that leave a basis of the active rows.
+def _vertex_step(wrenches, slack, active, x, basis):
+    """From a vertex x, the farthest end of the edges that leave `basis` (six tight rows),
+    whose list is then pivoted to the new vertex's: the blocking row replaces the one whose
+    edge was taken.
 
     The edges of a degenerate vertex (more than six active rows, such as one contact's m
     coplanar wrenches) can be blocked at once by another active row: the bases that swap the
     blocking row in are tried then, up to VERTEX_BASES. Returns _step's pair."""
-    rows = wrenches[active]
-    basis = active if len(active) == 6 else active[_independent(rows)]
     tried = {tuple(sorted(basis))}
-    queue = [basis]
+    queue = [list(basis)]
     while queue and len(tried) <= VERTEX_BASES:
-        basis = queue.pop(0)
-        edges = -np.linalg.inv(wrenches[basis])  # column k keeps every basis row tight but row k
-        end, free = _step(wrenches, slack, x, edges)
+        rows = queue.pop(0)
+        edges = -np.linalg.inv(wrenches[rows])  # column k keeps every basis row tight but row k
+        end, free, k, blocker = _step(wrenches, slack, x, edges)
         if end is not None:
+            rows[k] = blocker
+            basis[:] = rows
             return end, free
-        along = rows @ edges  # (A, 6): every edge of this basis is blocked at once
+        along = wrenches[active] @ edges  # (A, 6): every edge of this basis is blocked at once
         for k in range(6):
             for r in active[along[:, k] > ASCENT_BLOCK_TOL * np.linalg.norm(edges[:, k])]:
-                swapped = basis.copy()
-                swapped[k] = r
+                swapped = list(rows)
+                swapped[k] = int(r)
                 key = tuple(sorted(swapped))
                 if key not in tried and abs(np.linalg.det(wrenches[swapped])) > 1e-12:
                     tried.add(key)
@@ -120,25 +167,23 @@ def _vertex_step(wrenches, slack, active, x):
     return None, False
 
 
-def _independent(rows):
-    """Six linearly independent rows of (A, 6) rows of rank 6, the best conditioned first."""
-    return scipy.linalg.qr(rows.T, pivoting=True, mode="r")[1][:6]
-
-
 def _step(wrenches, slack, x, edges):
     """(the end farthest from the origin of the (6, E) edges from x, as far as no row of W
-    blocks them, whether it is unbounded), or (None, False) when none ends farther than x."""
+    blocks them, whether it is unbounded, which edge, the row that blocks it), or
+    (None, False, None, None) when none ends farther than x."""
     along = wrenches @ edges  # (k, E)
     # The face's own rows have w·d = 0 up to rounding, which must not block a step
-    blocked = along > ASCENT_BLOCK_TOL * np.sqrt(np.sum(edges * edges, axis=0))
+    blocked = along > ASCENT_BLOCK_TOL * np.sqrt(np.einsum("ij,ij->j", edges, edges))
     steps = np.full(along.shape, np.inf)
     np.divide(np.maximum(slack, 0.0)[:, None], along, out=steps, where=blocked)
-    step = np.min(steps, axis=0)  # (E,)
+    blocker = np.argmin(steps, axis=0)  # (E,)
+    step = steps[blocker, np.arange(steps.shape[1])]
     if step.max() == np.inf:  # P is unbounded along this edge: W d <= 0, the origin is not inside
-        return edges[:, int(np.argmax(step))], True
+        k = int(np.argmax(step))
+        return edges[:, k], True, k, int(blocker[k])
     ends = x[:, None] + step * edges
-    far = np.sum(ends * ends, axis=0)
+    far = np.einsum("ij,ij->j", ends, ends)
     k = int(np.argmax(far))
     if far[k] <= (x @ x) * (1 + 1e-12):
-        return None, False
-    return ends[:, k], False
+        return None, False, None, None
+    return ends[:, k], False, k, int(blocker[k])
