@@ -276,14 +276,6 @@ def _classify_cone(model, surface, normals, rows, slack):
     return _by_point_blocks(classify, model, surface, rows)
 
 
-def _flat_sides(w, u, slack):
-    """(B, m) side of H0 = u^⊥ of each wrench, and (B, m, m) the pairs (i, j) with w_i strictly
-    above H0 and w_j strictly below (loosened by slack)."""
-    side = w @ u  # (B, m)
-    pair = (side[:, :, None] > CLASSIFY_TOL - slack) & (side[:, None, :] < slack - CLASSIFY_TOL)
-    return side, pair
-
-
 @functools.partial(jax.jit, static_argnums=0)
 def _classify_flat_cone(model, surface, normals, u, rows):
     """The points `rows` against a cone(S) that spans only the hyperplane H0 = u^⊥ (two
@@ -294,23 +286,30 @@ def _classify_flat_cone(model, surface, normals, u, rows):
     off H0, so the contact completes an FC grasp when it has wrenches on both sides and a z lies
     in C2 of H0 (mode "any"; "all": every such z does).
 
+    Each unordered pair i < j is formed once: z_ji = -z_ij exactly (rounding is symmetric), so
+    z_ji's test min_f z_ji·n_f > tol is max_f z_ij·n_f < -tol, and the m(m-1)/2 pairs give the
+    masks of all m^2 ordered ones bit for bit, in two thirds of the time.
+
     Args:
       model: the ContactModel; surface: _Surface; normals: (F, 6) facets of cone(S) inside H0;
         u: (6,); rows: (R,) points.
     Returns:
       (c1, c2_any, c2_all) as _classify_cone; c1 is empty (S itself: the caller's).
     """
+    first, second = np.triu_indices(model.cone_edges, 1)
 
     def classify(w):
-        side, pair = _flat_sides(w, u, 0.0)
-        z = (
-            -side[:, None, :, None] * w[:, :, None, :] + side[:, :, None, None] * w[:, None, :, :]
-        )  # (B, m, m, 6)
-        d = jnp.einsum("nijk,fk->nijf", z, normals)
-        scale = jnp.linalg.norm(z, axis=-1)
-        in_c2 = jnp.min(d, axis=-1) > CLASSIFY_TOL * jnp.maximum(scale, 1e-300)
-        any_c2 = jnp.any(pair & in_c2, axis=(1, 2))
-        all_c2 = any_c2 & jnp.all(~pair | in_c2, axis=(1, 2))
+        side = w @ u  # (B, m)
+        si, sj = side[:, first], side[:, second]
+        z = -sj[:, :, None] * w[:, first] + si[:, :, None] * w[:, second]  # (B, P, 6)
+        d = jnp.einsum("npk,fk->npf", z, normals)
+        limit = CLASSIFY_TOL * jnp.maximum(jnp.linalg.norm(z, axis=-1), 1e-300)
+        up = (si > CLASSIFY_TOL) & (sj < -CLASSIFY_TOL)  # w_i above H0, w_j below: z_ij
+        down = (sj > CLASSIFY_TOL) & (si < -CLASSIFY_TOL)  # the other way round: z_ji
+        in_c2 = jnp.where(up, jnp.min(d, axis=-1) > limit, jnp.max(d, axis=-1) < -limit)
+        pair = up | down
+        any_c2 = jnp.any(pair & in_c2, axis=1)
+        all_c2 = any_c2 & jnp.all(~pair | in_c2, axis=1)
         return jnp.zeros_like(any_c2), any_c2, all_c2
 
     return _by_point_blocks(classify, model, surface, rows)
@@ -323,7 +322,9 @@ def _straddles(model, surface, u, rows, slack):
     for one 3-finger base; a screen of the facets as well gained little more."""
 
     def classify(w):
-        return (jnp.any(_flat_sides(w, u, slack)[1], axis=(1, 2)),)
+        side = w @ u  # (B, m)
+        above = jnp.any(side > CLASSIFY_TOL - slack, axis=1)
+        return (above & jnp.any(side < slack - CLASSIFY_TOL, axis=1),)
 
     return _by_point_blocks(classify, model, surface, rows)
 
