@@ -241,8 +241,9 @@ def numpy_cone_classes(table, base, normals, u):
 
 @pytest.mark.parametrize("fingers,mu", [(4, 0.2), (3, 0.5), (8, 0.0)])
 def test_cone_classification_is_numpys_on_every_point(knight, fingers, mu):
-    # The kernel screens every point (a few facets, or which side of H0 its wrenches lie) and
-    # tests exactly only those that pass: the masks must be those of the plain test of all.
+    # The kernel screens every point (a few facets; with three fingers also which side of H0
+    # its wrenches lie on) and tests exactly only those that pass: the masks must be those of
+    # the plain test of all.
     from jaxgrasp._src import alg1, hull
     from jaxgrasp._src.contact import object_wrenches
     from jaxgrasp._src.sizes import CONE_SCREEN_FACETS

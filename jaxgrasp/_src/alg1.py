@@ -38,6 +38,7 @@ from jaxgrasp._src.sizes import (
     CLASSIFY_BLOCK,
     CLASSIFY_CALL,
     CONE_SCREEN_FACETS,
+    FLAT_SCREEN_FACETS,
     MASK_BUDGET,
     RESTART_CHUNK,
     SUPPORT_DIRECTIONS,
@@ -316,15 +317,22 @@ def _classify_flat_cone(model, surface, normals, u, rows):
 
 
 @functools.partial(jax.jit, static_argnums=0)
-def _straddles(model, surface, u, rows, slack):
-    """A necessary condition of _classify_flat_cone's c2_any (and so of c2_all), (R,) bool: the
-    point has a wrench above H0 and one below (loosened by slack). 39% of the knight's points
-    for one 3-finger base; a screen of the facets as well gained little more."""
+def _flat_screen(model, surface, normals, u, rows, slack):
+    """A necessary condition of _classify_flat_cone's c2_any (and so of c2_all), (R,) bool,
+    each test loosened by slack: the point has a wrench above H0 and one below, and for each of
+    the (K, 6) normals (a subset of cone(S)'s facets) a wrench on its positive side, since every
+    z is a positive combination of the point's wrenches, and n·z > 0 needs some n·w_k > 0.
+
+    On the knight (3 fingers, mu 0.5, 40 bases) 45 % of the points straddle H0, 11 % also pass
+    16 facets spread over Qhull's list, and 3 % complete S.
+    """
 
     def classify(w):
         side = w @ u  # (B, m)
         above = jnp.any(side > CLASSIFY_TOL - slack, axis=1)
-        return (above & jnp.any(side < slack - CLASSIFY_TOL, axis=1),)
+        straddles = above & jnp.any(side < slack - CLASSIFY_TOL, axis=1)
+        reach = jnp.max(jnp.einsum("nmk,fk->nmf", w, normals), axis=1) > -slack  # (B, K)
+        return (straddles & jnp.all(reach, axis=1),)
 
     return _by_point_blocks(classify, model, surface, rows)
 
@@ -387,13 +395,16 @@ def classify_against_cone(obj, model, base, mode, surface=None):
         def exact(rows):
             return compilation.run(_classify_flat_cone, surface, padded, u, rows, static=(model,))
 
-        screen = compilation.run(_straddles, surface, u, every, CONE_SCREEN_SLACK, static=(model,))
+        spread = np.linspace(0, len(normals) - 1, FLAT_SCREEN_FACETS).astype(np.int64)
+        screen = compilation.run(
+            _flat_screen, surface, normals[spread], u, every, CONE_SCREEN_SLACK, static=(model,)
+        )
     masks = np.zeros((3, n_points), bool)
     if screen is None:
         masks[:] = np.asarray(exact(every))[:, :n_points]
     else:
         # The screen, a necessary condition of each mask, leaves the points that may be in C1
-        # or C2 (1-20% with four fingers on the knight and the YCB drill, about 40% with
+        # or C2 (1-20% with four fingers on the knight and the YCB drill, about 11% with
         # three); the exact test meets only those, CLASSIFY_CALL at a time (one compiled
         # shape). A point's masks do not depend on the points beside it.
         rows = np.flatnonzero(np.any([np.asarray(x)[:n_points] for x in screen], axis=0))

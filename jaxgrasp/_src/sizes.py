@@ -25,6 +25,11 @@ CLASSIFY_BLOCK = 64
 # four fingers the cone has 150-340 facets; 32 left 1-20% of the knight's points).
 CONE_SCREEN_FACETS = 32
 
+# The same for three fingers (cone(S) flat in H0, 50-70 facets), whose exact test is the
+# costlier (pairs of each point's wrenches): the screen keeps 13% of the knight's points with 8,
+# 11% with 16 (100 restarts on one core: 0.85, 0.75 s; 0.80 with 32).
+FLAT_SCREEN_FACETS = 16
+
 # Algorithm 1, cone classification: the points that pass the screen meet the exact test this
 # many at a time (a multiple of CLASSIFY_BLOCK; one compiled shape whatever their number).
 CLASSIFY_CALL = 512
