@@ -2,6 +2,7 @@
 
 import json
 import logging
+import os
 
 import numpy as np
 import pytest
@@ -112,6 +113,9 @@ def test_result_file(tmp_path, knight):
         assert h[0] == run["initial"]["quality"] and h[-1] == run["final"]["quality"]
         assert len(h) == run["alg2"]["iterations"] + 1
     assert not list(path.parent.glob(".tmp-*"))
+    umask = os.umask(0o022)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask  # as any file the user writes
 
 
 def test_result_file_without_grasps(tmp_path):

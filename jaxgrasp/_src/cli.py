@@ -472,9 +472,13 @@ INTERRUPTED = 130  # the shell's status for a command ended by Ctrl-C (128 + SIG
 def entry():
     """Console-script entry point."""
     status = main()
-    if status == INTERRUPTED:
-        # Leave now: a normal exit would wait for the worker threads to finish their restarts.
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(status)
-    sys.exit(status)
+    # Leave at once: after Ctrl-C a normal exit would wait for the worker threads to finish
+    # their restarts, and after a run the interpreter's teardown (JAX's backend, thread pools,
+    # every module) took 0.25-0.45 s of a 4.7 s `jaxgrasp synth`. Result files are written and
+    # renamed by now, helper processes killed; only the output streams need flushing.
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (`| head`): nothing more to say
+            pass
+    os._exit(status)
