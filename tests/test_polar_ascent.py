@@ -70,6 +70,37 @@ def test_simplex_nearest_facet_from_any_start():
         done += 1
 
 
+def test_start_normal_to_its_face(monkeypatch):
+    """A start along the wrench of largest norm puts x on that one row's face and normal to it,
+    so x's projection onto the face is zero: the walk leaves both ways along a direction inside
+    the face, and on a 6-simplex still reaches the nearest facet."""
+    from jaxgrasp._src import polar_ascent
+
+    both_ways = []
+    step = polar_ascent._step
+
+    def counted(wrenches, slack, x, edges):
+        both_ways.append(edges.shape[1] == 2)
+        return step(wrenches, slack, x, edges)
+
+    monkeypatch.setattr(polar_ascent, "_step", counted)
+    rng = np.random.default_rng(3)
+    done = 0
+    while done < 20:
+        w = rng.normal(size=(7, 6))
+        q = ref_quality(w)
+        top = np.argmax(np.linalg.norm(w, axis=1))
+        start = w[top] / np.linalg.norm(w[top])
+        if q <= 1e-3 or np.argmax(w @ start) != top:
+            continue
+        both_ways.clear()
+        u = short_direction(w, start[None], q * (1 + 1e-9))
+        assert both_ways and both_ways[0]  # the first step went both ways inside the face
+        assert u is not None
+        np.testing.assert_allclose(np.max(w @ u), q, rtol=1e-9)
+        done += 1
+
+
 def test_origin_outside_gives_a_separating_direction():
     """Points far from the origin: the polar is unbounded, and the walk returns a direction
     whose support is <= 0 (the quality is 0) from any start."""
