@@ -121,7 +121,10 @@ class _Face:
 
     def face_step(self, slack, x):
         """_step along x's projection onto the face (which keeps its rows tight and takes x
-        farther), or both ways along a direction in it when x is normal to it."""
+        farther), or both ways along a direction in it when x is normal to it.
+
+        The one edge is _step written out for a vector: most steps are face steps, and through
+        _step the recorded walks took 0.32-0.35 ms instead of 0.27-0.29 (three fingers)."""
         d = x - self.projector @ x
         dd = float(d @ d)
         if dd <= 1e-24 * float(x @ x):
