@@ -1,9 +1,11 @@
 """The hot kernels of Algorithm 2 against plain NumPy/SciPy on the knight.
 
 Frictionless: `alg2.swap_qualities` (every swap of a simplex at once) against a Qhull hull of each
-swapped simplex. Frictional: `alg2_hull.candidate_bounds` against the support-function bound
-computed directly, and against Qhull (a bound must never be below the quality), and
-`alg2_hull.in_bound_order` against NumPy's stable argsort.
+swapped simplex, and `swap_blocks` (the blocks of points whose swaps need not be scored) against
+every swapped simplex's own inverse and against the kernel on every point. Frictional:
+`alg2_hull.candidate_bounds` against the support-function bound computed directly, and against
+Qhull (a bound must never be below the quality), and `alg2_hull.in_bound_order` against NumPy's
+stable argsort.
 """
 
 import jax
@@ -13,11 +15,11 @@ import pytest
 from reference import ref_quality
 
 import jaxgrasp as jg
-from jaxgrasp._src import alg2, alg2_hull
+from jaxgrasp._src import alg2, alg2_hull, swap_blocks
 from jaxgrasp._src.contact import object_wrenches
 from jaxgrasp._src.hull import closest_facet, hull
 from jaxgrasp._src.quality import simplex_facets
-from jaxgrasp._src.tolerances import CLASSIFY_TOL
+from jaxgrasp._src.tolerances import CLASSIFY_TOL, IMPROVE_RTOL
 
 
 def test_swap_qualities_match_qhull_of_each_swap(knight):
@@ -56,6 +58,135 @@ def test_swap_qualities_match_qhull_of_each_swap(knight):
                     fc_swaps += 1
                 checked += 1
     assert checked == 3 * 160 and fc_swaps > 100
+
+
+def test_swap_blocks_hold_every_point_inside_their_boxes(knight):
+    """Each point is in a block (short blocks repeat one of theirs), inside that block's box."""
+    w = object_wrenches(knight, jg.ContactModel(7))[:, 0, :]
+    blocks = swap_blocks.build(w, 32)
+    index = blocks.index[:-1]
+    assert np.array_equal(np.unique(index), np.arange(len(w)))
+    assert np.all(blocks.index[-1] == len(w)) and not blocks.wrenches[:, -1].any()
+    np.testing.assert_array_equal(np.moveaxis(blocks.wrenches[:, :-1], 0, 2), w[index])
+    axes = np.transpose(blocks.axes, (2, 0, 1))  # (nb, axis, coordinate)
+    np.testing.assert_allclose(
+        axes @ np.swapaxes(axes, 1, 2), np.broadcast_to(np.eye(6), axes.shape), atol=1e-12
+    )
+    offsets = np.einsum("bpc,bic->bpi", w[index] - blocks.centre.T[:, None], axes)
+    assert np.all(np.abs(offsets) <= blocks.half.T[:, None, :])
+
+
+def _simplex_states(obj, restarts=4):
+    """Grasps of seven frictionless fingers from Algorithm 1's FC grasps to Algorithm 2's local
+    optima: the first, after 1 and 4 swaps, and the last."""
+    model = jg.ContactModel(7)
+    start = jg.find_fc_grasps(obj, model, restarts=restarts, seed=5).grasps
+    steps = [jg.optimize(obj, model, start, max_iter=k).grasps for k in (1, 4, 200)]
+    return np.concatenate([start] + steps)
+
+
+def _reference_swaps(w, vertices, points):
+    """(P,) the best largest-ball radius over the six swaps of vertices[:6] by each point, from
+    each swapped simplex's own 7x7 inverse (0 where none is force closure)."""
+    swapped = np.repeat(vertices[None, None], len(points), axis=0).repeat(6, axis=1)
+    swapped[:, np.arange(6), np.arange(6)] = w[points][:, None]  # (P, 6 swaps, 7, 6)
+    m = np.concatenate([np.swapaxes(swapped, 2, 3), np.ones(swapped.shape[:2] + (1, 7))], axis=2)
+    flat = np.abs(np.linalg.det(m)) < 1e-12  # (a grasp's own point): no simplex, radius 0
+    inv = np.linalg.inv(np.where(flat[..., None, None], np.eye(7), m))
+    a, b = inv[..., :6], inv[..., 6]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.min(b / np.linalg.norm(a, axis=-1), axis=-1)
+    return np.max(np.where(np.all(b > 0, axis=-1) & ~flat, q, 0.0), axis=1)
+
+
+def test_swap_blocks_ruled_out_hold_no_improving_swap(knight):
+    """A block ruled out holds no swap that beats the quality asked for: by every swapped
+    simplex's own inverse, and by the scoring kernel over all the points, whose values the blocks
+    scored reproduce bit for bit (so Algorithm 2 takes the same swaps). Besides each grasp's own
+    quality, higher ones (quantiles of its swaps' qualities) put many swaps near the line."""
+    w = object_wrenches(knight, jg.ContactModel(7))[:, 0, :]
+    blocks = swap_blocks.build(w, 32)
+    index = blocks.index[:-1].ravel()
+    ruled_out = near = 0
+    with jax.enable_x64(True):
+        device = jax.tree_util.tree_map(jnp.asarray, blocks)
+        score = jax.jit(lambda a, b, cols: alg2.swap_qualities(a, b, cols)[0])
+        live = jax.jit(swap_blocks.live)
+        scored = jax.jit(
+            lambda a, b, f, bl: swap_blocks.block_qualities(
+                lambda a, b, c: alg2.swap_qualities(a, b, c)[0], a, b, f, bl
+            )
+        )
+        for grasp in _simplex_states(knight):
+            a, b, _ = simplex_facets(jnp.asarray(w[grasp]))
+            dist = np.asarray(b) / np.linalg.norm(np.asarray(a), axis=1)
+            q_idx = int(np.argmin(dist))
+            order = np.append(np.arange(6) + (np.arange(6) >= q_idx), q_idx)
+            a, b = a[order], b[order]
+            everywhere = np.asarray(score(a, b, jnp.asarray(w.T)))[index]
+            reference = _reference_swaps(w, w[grasp][order], index)
+            quality = dist[q_idx] * (1 + IMPROVE_RTOL)
+            swaps = reference[reference > quality]
+            for radius in [quality] + list(
+                np.quantile(swaps, [0.5, 0.9, 0.99]) if len(swaps) else []
+            ):
+                floor = radius**2
+                mask = np.repeat(np.asarray(live(a, b, floor, device)), 32)
+                ruled_out += int(np.sum(~mask)) // 32
+                assert not np.any((everywhere > floor) & ~mask)
+                assert np.all(mask[reference > radius * (1 + 1e-9)])
+                near += int(np.sum((reference > radius) & (reference < radius * 1.01)))
+                values = np.asarray(scored(a, b, floor, device))[:-1].ravel()
+                np.testing.assert_array_equal(values[mask], everywhere[mask])
+                assert not values[~mask].any()
+    assert near > 100 and ruled_out > 0
+
+
+def test_swap_block_thresholds_are_where_a_facet_reaches_the_quality(knight):
+    """τ_jk, before its margin, is where the distance of facet k after swapping vertex j,
+    φ(t) = (b_k - b_j t) / |a_k - t a_j| with t = β_k / β_j, falls to the quality asked for:
+    above it just below τ, at or under it from τ (with the margin) on."""
+    w = object_wrenches(knight, jg.ContactModel(7))[:, 0, :]
+    checked = 0
+    with jax.enable_x64(True):
+        for grasp in _simplex_states(knight, restarts=2):
+            a, b, _ = simplex_facets(jnp.asarray(w[grasp]))
+            a, b = np.asarray(a), np.asarray(b)
+            dist = b / np.linalg.norm(a, axis=1)
+            q = np.argmin(dist)
+            order = np.append(np.arange(6) + (np.arange(6) >= q), q)
+            a, b = a[order], b[order]
+            s = dist[q] * 1.05  # a quality above the grasp's own: some pairs usable
+            tau, usable = map(
+                np.asarray, swap_blocks._thresholds(a, b, (s / (1 - 1e-6) ** 0.5) ** 2)
+            )
+            for j, k in zip(*np.nonzero(usable)):
+
+                def phi(t):
+                    return (b[k] - b[j] * t) / np.linalg.norm(a[k] - t * a[j])
+
+                step = 1e-7 * (abs(tau[j, k]) + 1.0)
+                assert phi(tau[j, k]) <= s * (1 + 1e-12)
+                assert phi(tau[j, k] - 3 * step) > s
+                checked += 1
+    assert checked > 50
+
+
+@pytest.mark.parametrize("strategy", ["best", "first"])
+def test_swap_blocks_leave_algorithm_2_unchanged(knight, box, strategy, monkeypatch):
+    """Seven frictionless fingers with blocks (forced below their usual size) take the same swaps
+    as scoring every point: the same grasps, iterations and quality histories, bit for bit."""
+    model = jg.ContactModel(7)
+    for obj in (knight, box):
+        grasps = jg.find_fc_grasps(obj, model, restarts=12, seed=3).grasps
+        monkeypatch.setattr(alg2, "SWAP_BLOCKS_FROM", 1 << 40)
+        plain = jg.optimize(obj, model, grasps, strategy=strategy)
+        monkeypatch.setattr(alg2, "SWAP_BLOCKS_FROM", 0)
+        blocked = jg.optimize(obj, model, grasps, strategy=strategy)
+        assert plain.iterations.sum() > 12
+        np.testing.assert_array_equal(blocked.grasps, plain.grasps)
+        np.testing.assert_array_equal(blocked.history, plain.history)
+        np.testing.assert_array_equal(blocked.quality, plain.quality)
 
 
 def _support_bound(own, candidate_wrenches, facet_contacts, directions):

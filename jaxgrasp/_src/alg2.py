@@ -15,18 +15,20 @@ from __future__ import annotations
 
 import functools
 import typing
+import weakref
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from numpy.typing import ArrayLike
 
-from jaxgrasp._src import batching, compilation, progress
+from jaxgrasp._src import batching, compilation, progress, swap_blocks
 from jaxgrasp._src.checks import check_choice, check_count, check_grasps
 from jaxgrasp._src.contact import ContactModel, object_wrenches
 from jaxgrasp._src.objects import GraspObject
 from jaxgrasp._src.quality import grasp_qualities, simplex_facets
-from jaxgrasp._src.sizes import pad_points
+from jaxgrasp._src.sizes import SWAP_BLOCKS_FROM, pad_points
+from jaxgrasp._src.swap_blocks import block_qualities
 from jaxgrasp._src.tolerances import CLASSIFY_TOL, FC_TOL, IMPROVE_RTOL, TIE_RTOL
 
 STRATEGIES = ("best", "first")
@@ -120,6 +122,10 @@ def swap_qualities(a, b, columns):
     return jnp.where(q2 > FC_TOL**2, q2, 0.0), vertex
 
 
+def _scores(a, b, columns):
+    return swap_qualities(a, b, columns)[0]
+
+
 @compilation.traced_tree
 class _State(typing.NamedTuple):
     grasp: jax.Array  # (7,) int
@@ -129,9 +135,10 @@ class _State(typing.NamedTuple):
     history: jax.Array  # (max_iter + 1,)
 
 
-def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
-    """One restart: wrenches_t (6, N) padded by sizes.pad_points, grasp (7,) FC. Returns the final
-    _State."""
+def _simplex_optimize(wrenches_t, blocks, grasp, active, first, max_iter):
+    """One restart: wrenches_t (6, N) padded by sizes.pad_points, grasp (7,) FC; blocks: the
+    object's SwapBlocks, or None to score every point. Returns the final _State."""
+    n = wrenches_t.shape[1]
 
     def current(g):
         a, b, ok = simplex_facets(wrenches_t[:, g].T)
@@ -144,17 +151,21 @@ def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
         # F_Q's six vertices first, then q: the loops over replaceable vertices are static.
         order = jnp.append(jnp.arange(6) + (jnp.arange(6) >= q_idx), q_idx)
         a, b = a[order], b[order]
-        best, _ = swap_qualities(a, b, wrenches_t)
+        floor = (state.quality * (1 + IMPROVE_RTOL)) ** 2
+        if blocks is None:
+            best, index = swap_qualities(a, b, wrenches_t)[0], jnp.arange(n)
+        else:  # the same values where a swap may improve, 0 in the blocks ruled out
+            best, index = block_qualities(_scores, a, b, floor, blocks), blocks.index
         # The tie rule, for both strategies: the lowest point index (a point has one FC swap).
         # "first" takes the first improving swap, "best" the first within TIE_RTOL of the best
         # (squared qualities here), so that rounding differences between builds rarely matter.
-        floor = (state.quality * (1 + IMPROVE_RTOL)) ** 2
         band = jnp.where(first, 0.0, jnp.max(best) * (1 - 2 * TIE_RTOL))
         tied = (best > floor) & (best >= band)
-        point = jnp.argmax(tied)
+        point = jnp.min(jnp.where(tied, index, n))
         # A contact never replaces itself: in a badly conditioned simplex rounding can put the
         # grasp's own point beyond F_Q, and such a "swap" would change nothing, max_iter times.
-        improved = tied[point] & ~jnp.any(state.grasp == point)
+        improved = (point < n) & ~jnp.any(state.grasp == point)
+        point = jnp.minimum(point, n - 1)
         _, vertex = swap_qualities(a, b, jax.lax.dynamic_slice_in_dim(wrenches_t, point, 1, 1))
         column = order[vertex[0]]
         grasp = jnp.where(improved, state.grasp.at[column].set(point), state.grasp)
@@ -174,11 +185,12 @@ def _simplex_optimize(wrenches_t, grasp, active, first, max_iter):
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
-def _simplex_chunk(first, max_iter, wrenches_t, grasps, active):
+def _simplex_chunk(first, max_iter, wrenches_t, blocks, grasps, active):
     """A chunk of restarts one after another (lax.map), not vmapped: each stops at its own
     optimum instead of iterating until the slowest of the batch is done."""
     return jax.lax.map(
-        lambda x: _simplex_optimize(wrenches_t, x[0], x[1], first, max_iter), (grasps, active)
+        lambda x: _simplex_optimize(wrenches_t, blocks, x[0], x[1], first, max_iter),
+        (grasps, active),
     )
 
 
@@ -218,7 +230,10 @@ def optimize(
     live = np.flatnonzero(g[:, 0] >= 0)
     finals, histories = g.copy(), [np.zeros(1) for _ in range(len(g))]
     if len(live):
-        run = _simplex_restarts if model.simplex else _hull_restarts
+        if model.simplex:
+            run = functools.partial(_simplex_restarts, blocks=_swap_blocks(obj, table))
+        else:
+            run = _hull_restarts
         finals[live], live_histories = run(table, g[live], strategy == "first", max_iter)
         for r, history in zip(live, live_histories):
             histories[r] = history
@@ -237,17 +252,34 @@ def optimize(
     return _assemble(finals, quality, histories, np.shape(grasps))
 
 
-def _simplex_restarts(table, grasps, first, max_iter):
-    """Seven frictionless fingers: every restart in the JAX loop, in chunks on every core."""
+def _simplex_restarts(table, grasps, first, max_iter, blocks=None):
+    """Seven frictionless fingers: every restart in the JAX loop, in chunks on every core.
+    blocks: SwapBlocks of the table (NumPy), or None to score every point each iteration."""
     wrenches_t = jnp.asarray(pad_points(np.ascontiguousarray(table[:, 0, :].T)))
+    if blocks is not None:
+        blocks = jax.tree_util.tree_map(jnp.asarray, blocks)
     finals = batching.map_chunks(
         lambda rows, active: compilation.run(
-            _simplex_chunk, wrenches_t, rows, active, static=(first, max_iter)
+            _simplex_chunk, wrenches_t, blocks, rows, active, static=(first, max_iter)
         ),
         grasps,
     )
     histories = [h[: k + 1].copy() for h, k in zip(finals.history, finals.iteration)]
     return finals.grasp, histories
+
+
+# Each object's SwapBlocks, built once (GraspObject arrays are read-only: they cannot go stale).
+_SWAP_BLOCKS = weakref.WeakKeyDictionary()
+
+
+def _swap_blocks(obj, table):
+    """The object's SwapBlocks (seven frictionless fingers have one table per object), or None
+    below SWAP_BLOCKS_FROM points."""
+    if obj.n_points < SWAP_BLOCKS_FROM:
+        return None
+    if obj not in _SWAP_BLOCKS:
+        _SWAP_BLOCKS[obj] = swap_blocks.build(table[:, 0, :])
+    return _SWAP_BLOCKS[obj]
 
 
 def _hull_restarts(table, grasps, first, max_iter):

@@ -66,6 +66,16 @@ PREFILTER_DIRECTIONS = 4
 CUT_BLOCK = 128
 CUTS_PER_HULL = 16
 
+# Seven-finger Algorithm 2 on large objects: points per block of `swap_blocks` (each block's box
+# decides whether its swaps are scored: 25-30 % of the 62,500-face knight's blocks of 32 are,
+# 35-40 % of blocks of 64; 200 restarts took 1.57 s with blocks of 32, 2.2-2.4 with 16, 48 or
+# 64), blocks scored per step (8: 1.77 s, 32: 1.59), and the points from which blocks are used
+# (at 16k points, the YCB meshes, they were as often slower as faster than scoring every point;
+# 4,750 points: 0.25-0.33 s against 0.16 for 200 restarts).
+SWAP_BLOCK = 32
+SWAP_GROUP = 16
+SWAP_BLOCKS_FROM = 1 << 15
+
 # Quality of 6-simplices: simplices per vectorised block (its [D | I] stays in cache) and per call.
 SIMPLEX_BLOCK = 256
 SIMPLEX_CALL = 1 << 13
