@@ -76,6 +76,22 @@ def test_swap_blocks_hold_every_point_inside_their_boxes(knight):
     assert np.all(np.abs(offsets) <= blocks.half.T[:, None, :])
 
 
+def test_swap_blocks_kept_on_disk_are_the_blocks_built(knight, tmp_path):
+    """cached_build writes the blocks once and loads the same arrays after; a damaged file is
+    built again (and replaced)."""
+    w = object_wrenches(knight, jg.ContactModel(7))[:, 0, :]
+    built = swap_blocks.build(w, 32)
+    first = swap_blocks.cached_build(w, tmp_path, 32)
+    (path,) = (tmp_path / "blocks").iterdir()
+    loaded = swap_blocks.cached_build(w, tmp_path, 32)
+    path.write_bytes(b"not an npz")
+    rebuilt = swap_blocks.cached_build(w, tmp_path, 32)
+    for blocks in (first, loaded, rebuilt):
+        for name in built._fields:
+            np.testing.assert_array_equal(getattr(blocks, name), getattr(built, name))
+    assert path.read_bytes() != b"not an npz"
+
+
 def _simplex_states(obj, restarts=4):
     """Grasps of seven frictionless fingers from Algorithm 1's FC grasps to Algorithm 2's local
     optima: the first, after 1 and 4 swaps, and the last."""

@@ -274,11 +274,17 @@ _SWAP_BLOCKS = weakref.WeakKeyDictionary()
 
 def _swap_blocks(obj, table):
     """The object's SwapBlocks (seven frictionless fingers have one table per object), or None
-    below SWAP_BLOCKS_FROM points."""
+    below SWAP_BLOCKS_FROM points; kept in the persistent cache when it is on."""
     if obj.n_points < SWAP_BLOCKS_FROM:
         return None
     if obj not in _SWAP_BLOCKS:
-        _SWAP_BLOCKS[obj] = swap_blocks.build(table[:, 0, :])
+        folder = compilation.persistent_folder()
+        wrenches = table[:, 0, :]
+        _SWAP_BLOCKS[obj] = (
+            swap_blocks.build(wrenches)
+            if folder is None
+            else swap_blocks.cached_build(wrenches, folder)
+        )
     return _SWAP_BLOCKS[obj]
 
 

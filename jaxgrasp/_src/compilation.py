@@ -29,6 +29,12 @@ _COMPILE_SECONDS = [0.0]  # total spent compiling, read by the driver to report 
 _TRACED_FOLDER = [None]  # where traced kernels are kept; set by enable_persistent_cache
 
 
+def persistent_folder() -> str | None:
+    """The persistent cache's folder, or None when it is off (what else may be kept there, such
+    as an object's swap blocks, is kept only when it is on)."""
+    return None if _TRACED_FOLDER[0] is None else os.path.dirname(_TRACED_FOLDER[0])
+
+
 def compile_seconds() -> float:
     """Seconds this process has spent compiling kernels so far."""
     return _COMPILE_SECONDS[0]
@@ -36,7 +42,8 @@ def compile_seconds() -> float:
 
 def cache_folder() -> str:
     """jaxgrasp's cache folder: $JAXGRASP_CACHE, else $XDG_CACHE_HOME/jaxgrasp, else
-    ~/.cache/jaxgrasp (compiled and traced kernels, the convex pieces of simulated meshes)."""
+    ~/.cache/jaxgrasp (compiled and traced kernels, the convex pieces of simulated meshes, the
+    swap blocks of large objects)."""
     return os.environ.get("JAXGRASP_CACHE") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "jaxgrasp"
     )

@@ -26,6 +26,8 @@ scoring kernel would have taken.
 
 from __future__ import annotations
 
+import hashlib
+import os
 import typing
 
 import jax
@@ -100,6 +102,34 @@ def build(wrenches, size: int = SWAP_BLOCK) -> SwapBlocks:
     return SwapBlocks(
         blocked, index, centre.T.copy(), np.transpose(axes, (1, 2, 0)).copy(), half.T.copy()
     )
+
+
+_VERSION = b"swap-blocks-1"  # part of the cache key: bump it when build() changes
+
+
+def cached_build(wrenches, folder, size: int = SWAP_BLOCK) -> SwapBlocks:
+    """build(wrenches, size), kept in folder/blocks/ under a hash of the wrenches: a new process
+    on the same object loads it (building takes 0.1 s at 62,500 points, 0.7 s at 330,001)."""
+    w = np.ascontiguousarray(wrenches, dtype=np.float64)
+    key = hashlib.sha256(_VERSION + str(size).encode() + w.tobytes()).hexdigest()[:32]
+    path = os.path.join(folder, "blocks", f"{key}.npz")
+    try:
+        with np.load(path) as saved:
+            index, centre, axes, half = (saved[k] for k in ("index", "centre", "axes", "half"))
+        blocked = np.zeros((6, len(index), size))
+        blocked[:, :-1] = np.moveaxis(w[index[:-1]], 2, 0)
+        return SwapBlocks(blocked, index, centre, axes, half)
+    except (OSError, KeyError, ValueError):  # absent or unreadable: build it
+        pass
+    blocks = build(w, size)
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        partial = f"{path}.{os.getpid()}.npz"
+        np.savez(partial, **{k: getattr(blocks, k) for k in ("index", "centre", "axes", "half")})
+        os.replace(partial, path)  # whole or not at all
+    except OSError:  # a read-only cache: build it again next time
+        pass
+    return blocks
 
 
 def _thresholds(a, b, floor):
