@@ -77,19 +77,22 @@ def test_swap_blocks_hold_every_point_inside_their_boxes(knight):
 
 
 def test_swap_blocks_kept_on_disk_are_the_blocks_built(knight, tmp_path):
-    """cached_build writes the blocks once and loads the same arrays after; a damaged file is
-    built again (and replaced)."""
+    """cached_build writes the blocks once and loads the same arrays after; a damaged file (not
+    an npz, or a zip cut short) is built again, and replaced."""
     w = object_wrenches(knight, jg.ContactModel(7))[:, 0, :]
     built = swap_blocks.build(w, 32)
-    first = swap_blocks.cached_build(w, tmp_path, 32)
+    results = [swap_blocks.cached_build(w, tmp_path, 32)]
     (path,) = (tmp_path / "blocks").iterdir()
-    loaded = swap_blocks.cached_build(w, tmp_path, 32)
-    path.write_bytes(b"not an npz")
-    rebuilt = swap_blocks.cached_build(w, tmp_path, 32)
-    for blocks in (first, loaded, rebuilt):
+    whole = path.read_bytes()
+    results.append(swap_blocks.cached_build(w, tmp_path, 32))
+    for damage in (b"not an npz", whole[: len(whole) // 2]):
+        path.write_bytes(damage)
+        results.append(swap_blocks.cached_build(w, tmp_path, 32))
+        with np.load(path) as saved:  # replaced by a whole file
+            np.testing.assert_array_equal(saved["index"], built.index)
+    for blocks in results:
         for name in built._fields:
             np.testing.assert_array_equal(getattr(blocks, name), getattr(built, name))
-    assert path.read_bytes() != b"not an npz"
 
 
 def _simplex_states(obj, restarts=4):

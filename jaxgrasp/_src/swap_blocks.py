@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import threading
 import typing
 
 import jax
@@ -119,12 +120,12 @@ def cached_build(wrenches, folder, size: int = SWAP_BLOCK) -> SwapBlocks:
         blocked = np.zeros((6, len(index), size))
         blocked[:, :-1] = np.moveaxis(w[index[:-1]], 2, 0)
         return SwapBlocks(blocked, index, centre, axes, half)
-    except (OSError, KeyError, ValueError):  # absent or unreadable: build it
+    except Exception:  # absent, damaged (a bad zip, a missing array) or another layout: build it
         pass
     blocks = build(w, size)
     try:
         os.makedirs(os.path.dirname(path), exist_ok=True)
-        partial = f"{path}.{os.getpid()}.npz"
+        partial = f"{path}.{os.getpid()}.{threading.get_ident()}.npz"
         np.savez(partial, **{k: getattr(blocks, k) for k in ("index", "centre", "axes", "half")})
         os.replace(partial, path)  # whole or not at all
     except OSError:  # a read-only cache: build it again next time
