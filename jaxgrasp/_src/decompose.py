@@ -14,6 +14,7 @@ import numpy as np
 
 from jaxgrasp._src.compilation import cache_folder
 from jaxgrasp._src.errors import InputError
+from jaxgrasp._src.stored import cached_arrays
 
 # CoACD settings: concavity threshold (relative to the object's size), and a cap on the pieces.
 CONCAVITY = 0.05
@@ -30,9 +31,12 @@ def convex_pieces(mesh) -> list[np.ndarray]:
         _VERSION.encode() + vertices.tobytes() + faces.astype(np.int64).tobytes()
     ).hexdigest()[:32]
     path = os.path.join(cache_folder(), "convex", f"{key}.npz")
-    if os.path.exists(path):
-        with np.load(path) as saved:
-            return [saved[f"piece{i}"] for i in range(len(saved.files))]
+    saved = cached_arrays(path, lambda: _decompose(vertices, faces))
+    return [saved[f"piece{i}"] for i in range(len(saved))]
+
+
+def _decompose(vertices, faces) -> dict[str, np.ndarray]:
+    """CoACD's pieces of a mesh, as piece0, piece1, ... arrays of vertices."""
     try:
         import coacd
     except ImportError:
@@ -47,12 +51,4 @@ def convex_pieces(mesh) -> list[np.ndarray]:
         preprocess_mode="off",
         seed=0,
     )
-    pieces = [np.asarray(v, float) for v, _ in parts]
-    try:
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        tmp = path + f".tmp{os.getpid()}.npz"
-        np.savez(tmp, **{f"piece{i}": p for i, p in enumerate(pieces)})
-        os.replace(tmp, path)
-    except OSError:
-        pass  # a read-only cache: decompose again next time
-    return pieces
+    return {f"piece{i}": np.asarray(v, float) for i, (v, _) in enumerate(parts)}

@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import secrets
 import typing
 
 import numpy as np
@@ -20,6 +19,7 @@ from jaxgrasp._src.alg1 import FCResult
 from jaxgrasp._src.alg2 import OptResult
 from jaxgrasp._src.contact import ContactModel, edge_directions
 from jaxgrasp._src.errors import InputError
+from jaxgrasp._src.stored import write_atomic
 
 SCHEMA = "jaxgrasp.result/1"
 
@@ -252,29 +252,6 @@ class SynthesisResult:
 
 
 # -------------------------------------------------------------------------- writing and reading
-
-
-def write_atomic(path: str | os.PathLike, write: typing.Callable[[str], None]) -> None:
-    """Calls write(temporary path) in path's folder, then renames it to path, so that a reader
-    (or a run killed midway, SIGKILL included) never sees a partial file under `path`."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    # Not mkstemp, whose files are private (0600) whatever the umask: the result gets the
-    # permissions of any other file the user writes there.
-    while True:
-        tmp = os.path.join(folder, f".tmp-{os.getpid()}-{secrets.token_hex(6)}")
-        try:
-            os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
-            break
-        except FileExistsError:
-            continue
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def write_json(path: str | os.PathLike, doc: dict) -> None:

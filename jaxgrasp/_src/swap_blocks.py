@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import threading
 import typing
 
 import jax
@@ -37,6 +36,7 @@ import numpy as np
 
 from jaxgrasp._src import compilation
 from jaxgrasp._src.sizes import SWAP_BLOCK, SWAP_GROUP
+from jaxgrasp._src.stored import cached_arrays
 from jaxgrasp._src.tolerances import CLASSIFY_TOL
 
 
@@ -98,11 +98,20 @@ def build(wrenches, size: int = SWAP_BLOCK) -> SwapBlocks:
     centre = mean + np.einsum("bi,bic->bc", (low + high) / 2, axes)
     # a little wider than the points, for the rounding of the projections
     half = (high - low) / 2 * (1 + 1e-9) + 1e-12 * np.max(np.abs(w), initial=1.0)
-    blocked = np.zeros((6, nb + 1, size))
-    blocked[:, :nb] = np.moveaxis(points, 2, 0)
     return SwapBlocks(
-        blocked, index, centre.T.copy(), np.transpose(axes, (1, 2, 0)).copy(), half.T.copy()
+        _blocked(w, index),
+        index,
+        centre.T.copy(),
+        np.transpose(axes, (1, 2, 0)).copy(),
+        half.T.copy(),
     )
+
+
+def _blocked(w, index):
+    """(6, nb + 1, B) the wrenches of each slot of index (nb + 1, B); the extra block zero."""
+    blocked = np.zeros((6,) + index.shape)
+    blocked[:, :-1] = np.moveaxis(w[index[:-1]], 2, 0)
+    return blocked
 
 
 _VERSION = b"swap-blocks-1"  # part of the cache key: bump it when build() changes
@@ -113,24 +122,14 @@ def cached_build(wrenches, folder, size: int = SWAP_BLOCK) -> SwapBlocks:
     on the same object loads it (building takes 0.1 s at 62,500 points, 0.7 s at 330,001)."""
     w = np.ascontiguousarray(wrenches, dtype=np.float64)
     key = hashlib.sha256(_VERSION + str(size).encode() + w.tobytes()).hexdigest()[:32]
-    path = os.path.join(folder, "blocks", f"{key}.npz")
-    try:
-        with np.load(path) as saved:
-            index, centre, axes, half = (saved[k] for k in ("index", "centre", "axes", "half"))
-        blocked = np.zeros((6, len(index), size))
-        blocked[:, :-1] = np.moveaxis(w[index[:-1]], 2, 0)
-        return SwapBlocks(blocked, index, centre, axes, half)
-    except Exception:  # absent, damaged (a bad zip, a missing array) or another layout: build it
-        pass
-    blocks = build(w, size)
-    try:
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        partial = f"{path}.{os.getpid()}.{threading.get_ident()}.npz"
-        np.savez(partial, **{k: getattr(blocks, k) for k in ("index", "centre", "axes", "half")})
-        os.replace(partial, path)  # whole or not at all
-    except OSError:  # a read-only cache: build it again next time
-        pass
-    return blocks
+    kept = ("index", "centre", "axes", "half")  # the wrenches are the table's own rows
+
+    def make():
+        blocks = build(w, size)
+        return {name: getattr(blocks, name) for name in kept}
+
+    saved = cached_arrays(os.path.join(folder, "blocks", f"{key}.npz"), make)
+    return SwapBlocks(_blocked(w, saved["index"]), *(saved[name] for name in kept))
 
 
 def _thresholds(a, b, floor):

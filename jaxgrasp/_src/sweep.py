@@ -29,9 +29,9 @@ from jaxgrasp._src.results import (
     add_simulation,
     arrow_table,
     table_rows,
-    write_atomic,
     write_json,
 )
+from jaxgrasp._src.stored import write_atomic
 
 if typing.TYPE_CHECKING:  # pyarrow is imported where it is used
     import pyarrow
