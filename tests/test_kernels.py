@@ -430,12 +430,14 @@ def test_quality_hull_is_the_merged_hulls_radius(knight, fingers, mu):
 def test_quality_hull_falls_back_when_a_facet_is_crossed(knight, monkeypatch):
     """An unmerged hull whose facet the points cross (here made so by hand) is not trusted: the
     merged hull decides."""
+    import scipy.spatial
+
     from jaxgrasp._src import hull as hull_module
 
     model = jg.ContactModel(4, mu=0.5, cone_edges=8)
     w = object_wrenches(knight, model)[jg.find_fc_grasps(knight, model, seed=1).grasps[0]]
     w = w.reshape(-1, 6)
-    real = hull_module.ConvexHull
+    real = scipy.spatial.ConvexHull
 
     def crossed(points, qhull_options=None):
         h = real(points, qhull_options=qhull_options)
@@ -445,7 +447,7 @@ def test_quality_hull_falls_back_when_a_facet_is_crossed(knight, monkeypatch):
             h.equations[nearest, -1] += 0.01  # a smaller radius, if it were believed
         return h
 
-    monkeypatch.setattr(hull_module, "ConvexHull", crossed)
+    monkeypatch.setattr(scipy.spatial, "ConvexHull", crossed)  # hull.py imports it per call
     q = hull_module.ball_radius(hull_module.quality_hull(w))
     np.testing.assert_allclose(q, ref_quality(w), rtol=1e-9)
     assert q == hull_module.ball_radius(hull(w))

@@ -14,14 +14,16 @@ point against a few of them, and another classifies the points left against all.
 from __future__ import annotations
 
 import functools
+import hashlib
+import os
 import typing
 import weakref
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.optimize import linprog
 
+# (SciPy: imported in the functions that use it, as importing it takes 0.3-0.5 s of a command.)
 from jaxgrasp._src import batching, compilation, progress
 from jaxgrasp._src.checks import check_choice, check_count
 from jaxgrasp._src.contact import (
@@ -45,6 +47,7 @@ from jaxgrasp._src.sizes import (
     bucket,
     pad_points,
 )
+from jaxgrasp._src.stored import cached_arrays
 from jaxgrasp._src.tolerances import CLASSIFY_TOL, CONE_SCREEN_SLACK, RANK_RTOL
 
 # Status codes, one per restart (inside jit a restart reports, it does not raise).
@@ -516,6 +519,8 @@ _SUPPORT_DIRECTIONS = _fixed_directions(SUPPORT_DIRECTIONS)
 def _balanced(w) -> bool:
     """Whether strictly positive weights on the (k, 6) wrenches w sum them to zero: with
     λ = μ + t (μ >= 0), maximise t subject to W^T λ = 0, Σλ = 1 (HiGHS)."""
+    from scipy.optimize import linprog
+
     k = len(w)
     cost = np.zeros(k + 1)
     cost[-1] = -1.0  # variables (μ_1..μ_k, t)
@@ -540,8 +545,25 @@ _FC_POSSIBLE = weakref.WeakKeyDictionary()
 def _fc_possible_cached(obj, model):
     answers = _FC_POSSIBLE.setdefault(obj, {})
     if model not in answers:
-        answers[model] = fc_possible(obj, model)
+        answers[model] = _fc_possible_kept(obj, model)
     return answers[model]
+
+
+def _fc_possible_kept(obj, model):
+    """fc_possible, kept in the persistent cache when it is on (fc_possible/ in its folder,
+    under a hash of the wrenches' inputs): a new process on the same object then needs no LP,
+    and does not import SciPy's optimiser (0.35 s of a command's start) for it."""
+    folder = compilation.persistent_folder()
+    if folder is None:
+        return fc_possible(obj, model)
+    digest = hashlib.sha256(b"fc-possible-1\0" + compilation.source_digest().encode())
+    digest.update(repr((model.mu, model.cone_edges if model.mu else 0, obj.torque_scale)).encode())
+    for array in (obj.points, obj.normals, obj.center):
+        digest.update(np.ascontiguousarray(array).tobytes())
+    path = os.path.join(folder, "fc_possible", f"{digest.hexdigest()[:32]}.npz")
+    return bool(
+        cached_arrays(path, lambda: {"possible": np.array(fc_possible(obj, model))})["possible"]
+    )
 
 
 @compilation.x64

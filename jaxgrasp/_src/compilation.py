@@ -86,7 +86,7 @@ def traced_tree(cls):
 
 
 @functools.cache
-def _source_digest() -> str:
+def source_digest() -> str:
     """A hash of every source file of jaxgrasp: a traced kernel depends on its helpers and
     constants, wherever they are defined."""
     here = os.path.dirname(os.path.abspath(__file__))
@@ -103,7 +103,7 @@ def _traced_path(jitted, static, args):
     code = getattr(getattr(jitted, "__wrapped__", jitted), "__code__", None)
     key = repr(
         (
-            _source_digest(),
+            source_digest(),
             jax.__version__,
             jax.default_backend(),
             jax.config.jax_enable_x64,

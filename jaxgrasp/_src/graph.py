@@ -7,11 +7,15 @@ triangles: its graph is the symmetrised k-nearest-neighbour graph.
 
 from __future__ import annotations
 
-import numpy as np
-from scipy.sparse import coo_matrix, csr_matrix
-from scipy.spatial import cKDTree
+import typing
 
+import numpy as np
+
+# (SciPy: imported in the functions that use it, as importing it takes 0.3-0.5 s of a command.)
 from jaxgrasp._src.checks import check_count
+
+if typing.TYPE_CHECKING:
+    from scipy.sparse import csr_matrix
 
 CLOUD_K = 8  # neighbours per point of a point cloud's graph (before symmetrising)
 
@@ -22,6 +26,9 @@ def neighbour_graph(obj, k: int = CLOUD_K) -> tuple[csr_matrix, str]:
     Args:
       obj: a GraspObject; k: neighbours per point when it is a point cloud (ignored for a mesh).
     """
+    from scipy.sparse import coo_matrix, csr_matrix
+    from scipy.spatial import cKDTree
+
     n = obj.n_points
     if obj.mesh is not None:
         faces = np.asarray(obj.mesh.faces)

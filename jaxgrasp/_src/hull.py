@@ -7,8 +7,8 @@ distance from the origin to a facet is -d when the origin is inside.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
 
+# (SciPy: imported in the functions that use it, as importing it takes 0.3-0.5 s of a command.)
 from jaxgrasp._src.tolerances import FC_TOL, ORIGIN_FACET_TOL, RANK_RTOL, SUPPORT_TOL
 
 
@@ -31,6 +31,8 @@ def hull(points):
     A plain Qhull run first; joggled input ("QJ") when Qhull gives up on a nearly flat set, which
     moves the answer by about 1e-11 relative.
     """
+    from scipy.spatial import ConvexHull, QhullError
+
     if rank(points - points.mean(axis=0)) < points.shape[1]:
         return None
     for options in (None, "QJ"):
@@ -48,6 +50,8 @@ def quality_hull(points):
     is at least the largest-ball radius away, and the facets close up around the points, so
     their nearest is the radius to rounding; otherwise (a precision error, or a facet the
     points cross) the merged hull decides. None when the points are not full-dimensional."""
+    from scipy.spatial import ConvexHull, QhullError
+
     points = np.asarray(points, dtype=np.float64)
     try:
         h = ConvexHull(points, qhull_options="Q0")
@@ -89,6 +93,8 @@ def estimate_hull(wrenches):
     Unchecked, so it only gives directions (any unit vector bounds a quality from above); the
     qualities come from quality_hull, which checks the same run.
     """
+    from scipy.spatial import ConvexHull, QhullError
+
     try:
         return ConvexHull(np.asarray(wrenches, dtype=np.float64), qhull_options="Q0")
     except (QhullError, ValueError):

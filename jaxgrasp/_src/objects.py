@@ -10,13 +10,14 @@ from __future__ import annotations
 import dataclasses
 import importlib.resources
 import os
+import sys
 import typing
 import warnings
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from jaxgrasp._src import pointcloud
+from jaxgrasp._src import compilation, pointcloud
 from jaxgrasp._src.errors import InputError, one_line
 
 if typing.TYPE_CHECKING:  # imported where it is used: loading trimesh takes a while
@@ -165,16 +166,21 @@ def load_object(
         coordinates, fewer than 4 distinct points, all points on a plane or a line, normals of
         zero length or not one per point, a text file without 3 or 6 columns).
     """
-    import trimesh
-
     pointcloud.check_k(normals_k)
-    if isinstance(source, trimesh.Trimesh):
+    trimesh = sys.modules.get("trimesh")  # not imported yet: source cannot be a Trimesh
+    if trimesh is not None and isinstance(source, trimesh.Trimesh):
         mesh, name = source.copy(), "trimesh.Trimesh"
     elif isinstance(source, (str, os.PathLike)):
         path = os.fspath(source)
         if path not in BUILTIN_OBJECTS and _check_file(path) and pointcloud.is_cloud_file(path):
             cloud = pointcloud.load_cloud(path, normals_k=normals_k)
             return _from_cloud(cloud, path, center, torque_scale)
+        if compilation.persistent_folder() is not None:
+            from jaxgrasp._src.object_cache import cached_mesh_object  # it imports this module
+
+            return cached_mesh_object(
+                path, center, torque_scale, _MeshLoad(path, center, torque_scale)
+            )
         mesh, name = _read_mesh(path)
     else:
         raise InputError(
@@ -183,6 +189,17 @@ def load_object(
             f"{', '.join(BUILTIN_OBJECTS)}"
         )
     return _from_mesh(mesh, name, center, torque_scale)
+
+
+class _MeshLoad:
+    """load_object of a mesh path or built-in name, as a callable the object cache keeps (and
+    can pickle) to read the mesh again when it is asked for."""
+
+    def __init__(self, path, center, torque_scale):
+        self.path, self.center, self.torque_scale = path, center, torque_scale
+
+    def __call__(self):
+        return _from_mesh(*_read_mesh(self.path), self.center, self.torque_scale)
 
 
 def box_mesh():

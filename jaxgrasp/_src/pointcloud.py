@@ -14,10 +14,8 @@ import zipfile
 from typing import NamedTuple
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
-from scipy.spatial import cKDTree
 
+# (SciPy: imported in the functions that use it, as importing it takes 0.3-0.5 s of a command.)
 from jaxgrasp._src.checks import check_count
 from jaxgrasp._src.errors import InputError, one_line
 
@@ -152,6 +150,8 @@ def estimate_normals(points: np.ndarray, *, k: int = NORMALS_K) -> np.ndarray:
     Returns:
       (N, 3) float64 unit normals pointing into the object.
     """
+    from scipy.spatial import cKDTree
+
     points = np.asarray(points, dtype=np.float64)
     _, neighbours = cKDTree(points).query(points, k=k + 1)
     normals = np.empty_like(points)
@@ -165,6 +165,13 @@ def estimate_normals(points: np.ndarray, *, k: int = NORMALS_K) -> np.ndarray:
 
 def _inward_signs(points, normals, neighbours):
     """(N,) +-1 that make normals (N, 3) consistent and inward (see estimate_normals)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import (
+        breadth_first_order,
+        connected_components,
+        minimum_spanning_tree,
+    )
+
     n = len(points)
     rows = np.repeat(np.arange(n), neighbours.shape[1])
     cols = neighbours.ravel()

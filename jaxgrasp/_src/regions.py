@@ -33,11 +33,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import linprog
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
+# (SciPy: imported in the functions that use it, as importing it takes 0.3-0.5 s of a command.)
 from jaxgrasp._src import batching, compilation
 from jaxgrasp._src import progress as waiting
 from jaxgrasp._src.checks import check_grasps
@@ -287,6 +284,8 @@ def _number(value, name):
 
 def _holds_origin(t):
     """True when the origin is in the convex hull of the rows of t (an LP: Σλ t = 0, Σλ = 1)."""
+    from scipy.optimize import linprog
+
     k = len(t)
     lp = linprog(
         np.zeros(k),
@@ -573,6 +572,9 @@ def _spread_facets(h, count=SPREAD_FACETS):
 def _components(graph, sets, seeds):
     """The component of seeds[k] among the points sets[k] (sorted int arrays), for every k at
     once: one graph whose nodes are (k, point) pairs, joined where graph joins the points."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     n_points = graph.shape[0]
     if not sets:
         return []
@@ -611,6 +613,8 @@ def _margins(points, regions, seeds):
 
     The nearest MARGIN_NEIGHBOURS points of every contact come from one k-d tree query; a region
     that holds all of them is measured against every point."""
+    from scipy.spatial import cKDTree
+
     if not regions:
         return np.zeros(0)
     n_points, count = len(points), len(regions)

@@ -29,8 +29,8 @@ import typing
 import warnings
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
+# (SciPy: imported in the functions that use it, as importing it takes 0.3-0.5 s of a command.)
 from jaxgrasp._src import progress as waiting
 from jaxgrasp._src.batching import WORKERS
 from jaxgrasp._src.contact import ContactModel
@@ -294,6 +294,8 @@ def _clearance(pieces, surface, normals, radius):
     """(R, k) approach distances: APPROACH_M, halved (to 0 at the last) until the tip's sphere at
     the pre-grasp point lies clear of every convex piece (outside one of its face planes by the
     radius), so that no finger starts inside the object where it is concave."""
+    from scipy.spatial import ConvexHull
+
     planes = [ConvexHull(p).equations for p in pieces]
     distance = np.full(surface.shape[:2], APPROACH_M)
     for _ in range(6):

@@ -1,0 +1,135 @@
+"""A mesh file's object kept in the persistent cache: a new process loads it without trimesh.
+
+Reading the 62,500-face knight with trimesh and preparing it (merged vertices, degenerate
+triangles dropped, the watertight test, the centre) took 0.1 s, and importing trimesh 0.45 s
+(it imports SciPy): a sixth of a 200-restart `jaxgrasp synth` on it. With the persistent cache
+on (every command turns it on), the object's points, normals, centre, torque scale and
+CenterWarning are kept under objects/ in the cache folder, named by a hash of what they depend
+on: the file's bytes, the centre and torque scale asked for, jaxgrasp's source and trimesh's and
+NumPy's versions. A later load reads them back and warns the same; the mesh itself is read from
+the file only when something asks for `obj.mesh` (a simulation, a picture, a region's neighbour
+graph), and must give the same points.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import importlib.resources
+import os
+import typing
+import warnings
+
+import numpy as np
+
+from jaxgrasp._src import compilation
+from jaxgrasp._src.errors import InputError
+from jaxgrasp._src.objects import CenterWarning, GraspObject
+from jaxgrasp._src.stored import cached_arrays
+
+_VERSION = b"objects-1"  # part of the key: bump it when what is kept changes
+
+
+def cached_mesh_object(path: str, center, torque_scale, make: typing.Callable[[], GraspObject]):
+    """make() (which loads the mesh at path, or the built-in object of that name, with this
+    centre and torque scale), or its arrays from the cache when it is on and holds them. Its
+    warnings are given again with stacklevel 3: at the line that called load_object."""
+    folder = compilation.persistent_folder()
+    key = None if folder is None else _key(path, center, torque_scale)
+    if key is None:
+        return make()
+    made, caught = [], []
+
+    def load():
+        with warnings.catch_warnings(record=True) as record:
+            warnings.simplefilter("always")
+            made.append(make())
+        caught.extend(record)
+        obj = made[0]
+        notes = [str(w.message) for w in record if issubclass(w.category, CenterWarning)]
+        return {
+            "points": obj.points,
+            "normals": obj.normals,
+            "center": obj.center,
+            "torque_scale": np.float64(obj.torque_scale),
+            "center_kind": np.array(obj.center_kind),
+            "center_warnings": np.array(notes, dtype=str),
+        }
+
+    saved = cached_arrays(os.path.join(folder, "objects", f"{key}.npz"), load)
+    if made:  # loaded now: its own warnings, whatever their kind
+        for w in caught:
+            warnings.warn(w.message, w.category, stacklevel=3)
+        return made[0]
+    for note in saved["center_warnings"]:
+        warnings.warn(str(note), CenterWarning, stacklevel=3)
+    return _CachedMeshObject(
+        saved["points"],
+        saved["normals"],
+        saved["center"],
+        float(saved["torque_scale"]),
+        path,
+        str(saved["center_kind"]),
+        _MeshAgain(make),
+        "face normals",
+    )
+
+
+def _key(path, center, torque_scale):
+    """The cache file's name for this load, or None when it is not kept (a centre or torque
+    scale that load_object will refuse: it says why)."""
+    try:
+        c = None if center is None else np.asarray(center, dtype=np.float64).reshape(3).tolist()
+        rho = None if torque_scale is None else float(torque_scale)
+    except (TypeError, ValueError):
+        return None
+    digest = hashlib.sha256(_VERSION)
+    for part in (
+        compilation.source_digest(),
+        importlib.metadata.version("trimesh"),
+        np.__version__,
+        repr((path, c, rho)),
+    ):
+        digest.update(str(part).encode() + b"\0")
+    digest.update(_file_bytes(path))
+    return digest.hexdigest()[:32]
+
+
+def _file_bytes(path):
+    if path == "knight":
+        return (importlib.resources.files("jaxgrasp") / "data" / "knight_4750.stl").read_bytes()
+    if path == "box":
+        return b""  # made by code: its source is in the key
+    with open(path, "rb") as f:
+        return f.read()
+
+
+class _MeshAgain:
+    """The mesh of a cached object, loaded again by the load it came from."""
+
+    def __init__(self, make):
+        self.make = make
+
+    def __call__(self, points):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # they were given when the object was loaded
+            obj = self.make()
+        if not np.array_equal(obj.points, points):
+            raise InputError(f"{obj.source} has changed since it was loaded: load it again")
+        return obj.mesh
+
+
+class _CachedMeshObject(GraspObject):
+    """A GraspObject from the cache: its mesh is loaded when it is first asked for."""
+
+    @property
+    def mesh(self):
+        mesh = self.__dict__["_mesh"]
+        if isinstance(mesh, _MeshAgain):
+            mesh = mesh(self.points)
+            self.__dict__["_mesh"] = mesh
+        return mesh
+
+    @mesh.setter
+    def mesh(self, value):  # GraspObject's __init__ sets it
+        self.__dict__["_mesh"] = value
