@@ -125,6 +125,19 @@ def test_bad_input_still_fails_with_the_cache_on(cache_on, tmp_path):
     assert not (cache_on / "objects").exists() or not any((cache_on / "objects").iterdir())
 
 
+def test_a_file_the_cache_cannot_read_is_loaded_as_without_it(cache_on, monkeypatch):
+    """No key without the file's bytes: the load goes on (and says what is wrong, if the
+    file cannot be read at all) instead of failing in the cache."""
+
+    def unreadable(path):
+        raise PermissionError(13, "Permission denied", path)
+
+    monkeypatch.setattr(object_cache, "_file_bytes", unreadable)
+    obj, _ = loaded("knight")
+    assert type(obj) is jg.GraspObject and same_object(obj, fresh("knight")[0])
+    assert not (cache_on / "objects").exists()
+
+
 def half_ellipsoid(n=400, seed=0):
     """The upper half of an ellipsoid with semi-axes 1, 2, 3: its wrenches span R^6 (its normals
     meet in no point), but every inward normal points down, so no positive combination of

@@ -208,6 +208,27 @@ def test_swap_blocks_leave_algorithm_2_unchanged(knight, box, strategy, monkeypa
         np.testing.assert_array_equal(blocked.quality, plain.quality)
 
 
+@pytest.mark.parametrize("blocks_from", [1 << 40, 0])
+def test_optimize_reports_the_qualities_jg_quality_gives(knight, blocks_from, monkeypatch):
+    """Seven fingers' Algorithm 2 iterates on qualities from a 7x7 inverse, but reports jg.quality's
+    initial and final ones, bit for bit: for grasps it improves, a grasp it cannot improve, a
+    grasp that is not force closure and a -1 row; with and without swap blocks."""
+    model = jg.ContactModel(7)
+    monkeypatch.setattr(alg2, "SWAP_BLOCKS_FROM", blocks_from)
+    grasps = jg.find_fc_grasps(knight, model, restarts=16, seed=5).grasps
+    optimum = jg.optimize(knight, model, grasps[:1]).grasps  # no swap improves it
+    not_fc = np.arange(7) * (knight.n_points // 7)  # seven scattered points: not FC here
+    assert not jg.is_force_closure(knight, model, not_fc)
+    given = np.vstack([grasps, optimum, not_fc, -np.ones(7, int)])
+    opt = jg.optimize(knight, model, given)
+    live = given[:, 0] >= 0
+    assert opt.iterations.sum() > 16 and opt.iterations[16] == 0
+    np.testing.assert_array_equal(opt.quality[live], jg.quality(knight, model, opt.grasps[live]))
+    np.testing.assert_array_equal(opt.initial_quality[live], jg.quality(knight, model, given[live]))
+    np.testing.assert_array_equal(opt.quality[~live], 0.0)
+    assert opt.quality[17] == 0.0 and opt.quality[16] == opt.initial_quality[16] > 0
+
+
 def _support_bound(own, candidate_wrenches, facet_contacts, directions):
     """min over u of max(support of the grasp without contact j, support of the candidate)."""
     h_own = np.max(np.einsum("nmk,uk->nmu", own, directions), axis=1)

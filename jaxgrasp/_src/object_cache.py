@@ -17,7 +17,6 @@ import hashlib
 import importlib.metadata
 import importlib.resources
 import os
-import typing
 import warnings
 
 import numpy as np
@@ -30,23 +29,18 @@ from jaxgrasp._src.stored import cached_arrays
 _VERSION = b"objects-1"  # part of the key: bump it when what is kept changes
 
 
-def cached_mesh_object(path: str, center, torque_scale, make: typing.Callable[[], GraspObject]):
-    """make() (which loads the mesh at path, or the built-in object of that name, with this
-    centre and torque scale), or its arrays from the cache when it is on and holds them. Its
-    warnings are given again with stacklevel 3: at the line that called load_object."""
+def cached_mesh_object(path: str, center, torque_scale, make):
+    """make(notes) (load_object of the mesh at path, or of the built-in object of that name,
+    with this centre and torque scale; its CenterWarning's message appended to notes), or its
+    arrays from the cache when it is on and holds them. The CenterWarning is given here, with
+    stacklevel 3: at the line that called load_object."""
     folder = compilation.persistent_folder()
     key = None if folder is None else _key(path, center, torque_scale)
-    if key is None:
-        return make()
-    made, caught = [], []
+    notes, made = [], []
 
     def load():
-        with warnings.catch_warnings(record=True) as record:
-            warnings.simplefilter("always")
-            made.append(make())
-        caught.extend(record)
+        made.append(make(notes))
         obj = made[0]
-        notes = [str(w.message) for w in record if issubclass(w.category, CenterWarning)]
         return {
             "points": obj.points,
             "normals": obj.normals,
@@ -56,13 +50,16 @@ def cached_mesh_object(path: str, center, torque_scale, make: typing.Callable[[]
             "center_warnings": np.array(notes, dtype=str),
         }
 
-    saved = cached_arrays(os.path.join(folder, "objects", f"{key}.npz"), load)
-    if made:  # loaded now: its own warnings, whatever their kind
-        for w in caught:
-            warnings.warn(w.message, w.category, stacklevel=3)
+    if key is None:
+        load()
+    else:
+        saved = cached_arrays(os.path.join(folder, "objects", f"{key}.npz"), load)
+        if not made:
+            notes = [str(note) for note in saved["center_warnings"]]
+    for note in notes:
+        warnings.warn(note, CenterWarning, stacklevel=3)
+    if made:
         return made[0]
-    for note in saved["center_warnings"]:
-        warnings.warn(str(note), CenterWarning, stacklevel=3)
     return _CachedMeshObject(
         saved["points"],
         saved["normals"],
@@ -76,8 +73,8 @@ def cached_mesh_object(path: str, center, torque_scale, make: typing.Callable[[]
 
 
 def _key(path, center, torque_scale):
-    """The cache file's name for this load, or None when it is not kept (a centre or torque
-    scale that load_object will refuse: it says why)."""
+    """The cache file's name for this load, or None when it is not kept (a centre, torque scale
+    or file that load_object will refuse: it says why)."""
     try:
         c = None if center is None else np.asarray(center, dtype=np.float64).reshape(3).tolist()
         rho = None if torque_scale is None else float(torque_scale)
@@ -91,7 +88,10 @@ def _key(path, center, torque_scale):
         repr((path, c, rho)),
     ):
         digest.update(str(part).encode() + b"\0")
-    digest.update(_file_bytes(path))
+    try:
+        digest.update(_file_bytes(path))
+    except OSError:  # unreadable: the load itself says so
+        return None
     return digest.hexdigest()[:32]
 
 
@@ -111,9 +111,7 @@ class _MeshAgain:
         self.make = make
 
     def __call__(self, points):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # they were given when the object was loaded
-            obj = self.make()
+        obj = self.make([])  # its CenterWarning was given when the object was loaded
         if not np.array_equal(obj.points, points):
             raise InputError(f"{obj.source} has changed since it was loaded: load it again")
         return obj.mesh

@@ -198,8 +198,8 @@ class _MeshLoad:
     def __init__(self, path, center, torque_scale):
         self.path, self.center, self.torque_scale = path, center, torque_scale
 
-    def __call__(self):
-        return _from_mesh(*_read_mesh(self.path), self.center, self.torque_scale)
+    def __call__(self, notes):
+        return _from_mesh(*_read_mesh(self.path), self.center, self.torque_scale, notes)
 
 
 def box_mesh():
@@ -283,7 +283,9 @@ def _from_cloud(cloud, name, center, torque_scale):
     )
 
 
-def _from_mesh(mesh, name, center, torque_scale):
+def _from_mesh(mesh, name, center, torque_scale, notes=None):
+    """The GraspObject of a trimesh.Trimesh. notes: a list that takes the CenterWarning's
+    message instead of its being given (the object cache gives it itself)."""
     if not np.all(np.isfinite(mesh.vertices)):
         raise InputError(f"{name} has NaN or infinite vertex coordinates")
     had_area = len(mesh.faces) > 0 and np.sum(mesh.area_faces) > 0
@@ -325,13 +327,15 @@ def _from_mesh(mesh, name, center, torque_scale):
     else:
         a = mesh.area_faces
         c, kind = (a @ points) / np.sum(a), "surface centroid"
-        warnings.warn(
+        note = (
             f"{name} is not watertight, so its centre of mass is undefined: torques are "
             f"taken about the area-weighted surface centroid {np.round(c, 6).tolist()}; "
-            f"pass center= to choose another",
-            CenterWarning,
-            stacklevel=3,
+            f"pass center= to choose another"
         )
+        if notes is None:
+            warnings.warn(note, CenterWarning, stacklevel=3)
+        else:
+            notes.append(note)
     return GraspObject(
         points, normals, c, _torque_scale(points, c, torque_scale), name, kind, mesh, "face normals"
     )
