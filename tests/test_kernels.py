@@ -76,6 +76,38 @@ def test_swap_blocks_hold_every_point_inside_their_boxes(knight):
     assert np.all(np.abs(offsets) <= blocks.half.T[:, None, :])
 
 
+def test_swap_block_intervals_hold_every_points_beta(knight):
+    """The float32 box test's bounds of β_k = a_k·w + b_k hold every point of the block, by
+    float64 NumPy, for simplices from Algorithm 1's grasps to local optima. The points of the
+    original knight sit 30 to 60 units from the wrench origin, more than the box sizes: the
+    rounding margin matters there."""
+    w = object_wrenches(knight, jg.ContactModel(7))[:, 0, :]
+    for points in (w, w + np.array([40.0, -30.0, 20.0, 0.0, 10.0, -50.0])):
+        blocks = swap_blocks.build(points, 32)
+        index = blocks.index[:-1]
+        beyond = 0
+        for grasp in _simplex_states(knight):
+            m = np.vstack([points[grasp].T, np.ones(7)])
+            inv = np.linalg.inv(m)
+            a, b = inv[:, :6], inv[:, 6]
+            beta = points[index] @ a.T + b  # (nb, B, 7)
+            with jax.enable_x64(True):  # as inside Algorithm 2
+                low, high = swap_blocks.intervals(jnp.asarray(a), jnp.asarray(b), blocks)
+            low, high = np.stack(low, axis=-1), np.stack(high, axis=-1)  # (nb, 7)
+            assert low.dtype == np.float32
+            assert np.all(beta >= low[:, None, :].astype(np.float64))
+            assert np.all(beta <= high[:, None, :].astype(np.float64))
+            # and the whole box: its exact interval, in float64 (points seldom reach a corner)
+            mid = a @ blocks.centre + b[:, None]  # (7, nb)
+            reach = np.sum(np.abs(np.einsum("kc,icb->kib", a, blocks.axes)) * blocks.half, axis=1)
+            rounding = 1e-12 * (np.abs(mid) + reach)
+            assert np.all(low.T <= mid - reach + rounding) and np.all(
+                high.T >= mid + reach - rounding
+            )
+            beyond += int(np.sum(low[:, 6] < 0))
+        assert beyond > 0
+
+
 def test_swap_blocks_kept_on_disk_are_the_blocks_built(knight, tmp_path):
     """cached_build writes the blocks once and loads the same arrays after; a damaged file (not
     an npz, or a zip cut short) is built again, and replaced."""
@@ -91,8 +123,8 @@ def test_swap_blocks_kept_on_disk_are_the_blocks_built(knight, tmp_path):
         with np.load(path) as saved:  # replaced by a whole file
             np.testing.assert_array_equal(saved["index"], built.index)
     for blocks in results:
-        for name in built._fields:
-            np.testing.assert_array_equal(getattr(blocks, name), getattr(built, name))
+        for mine, theirs in zip(jax.tree.leaves(blocks), jax.tree.leaves(built), strict=True):
+            np.testing.assert_array_equal(mine, theirs)
 
 
 def _simplex_states(obj, restarts=4):

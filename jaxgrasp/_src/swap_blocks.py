@@ -19,9 +19,16 @@ in its box is beyond F_Q, or when for each j either no point has β_j > 0 or som
 not force closure or no better than s.
 
 Margins: s^2 is the quality to beat less 1e-6 relative and τ is raised by 1e-7, both far above
-the rounding of the box test and of the scoring kernel (whose relative error would need a
-condition number near 1e9 to cross them), so a block ruled out never holds a swap that the
-scoring kernel would have taken.
+the rounding of the scoring kernel (whose relative error would need a condition number near 1e9
+to cross them), so a block ruled out never holds a swap that the scoring kernel would have taken.
+
+The box test runs in float32 (0.14 -> 0.10 ms a call at 62,500 points; the scoring stays in
+float64): each interval is widened by 32 u (|a_k| S + |b_k|), u = 2^-24 and S = |centre| + the
+sum of the half-widths, which bounds the rounding of the float32 inputs and of the sums (at
+most 9 u (|a_k||centre| + |b_k|) for the centre's value, 15 u |a_k| sum(half) for the reach,
+3 u of their sum for the last addition), and τ is raised by 4 u (|τ| + 1) more, which covers
+rounding τ and the products τ β_j to float32 (β_j > 0 is all that matters: no swap of j is
+force closure elsewhere).
 """
 
 from __future__ import annotations
@@ -50,6 +57,8 @@ class SwapBlocks(typing.NamedTuple):
       index: (nb + 1, B) int, the point each slot holds (the extra block: N, no point).
       centre: (6, nb), axes: (6, 6, nb) (axis i, coordinate c), half: (6, nb): each block's box,
         centre + sum_i x_i axis_i with |x_i| <= half_i.
+      box32: the box as the test reads it, in float32: the centre (6, nb), the axes scaled by
+        their half-widths (6, 6, nb), and S = |centre| + sum_i half_i rounded up (nb,).
     """
 
     wrenches: jax.Array
@@ -57,6 +66,7 @@ class SwapBlocks(typing.NamedTuple):
     centre: jax.Array
     axes: jax.Array
     half: jax.Array
+    box32: tuple
 
 
 def build(wrenches, size: int = SWAP_BLOCK) -> SwapBlocks:
@@ -98,12 +108,20 @@ def build(wrenches, size: int = SWAP_BLOCK) -> SwapBlocks:
     centre = mean + np.einsum("bi,bic->bc", (low + high) / 2, axes)
     # a little wider than the points, for the rounding of the projections
     half = (high - low) / 2 * (1 + 1e-9) + 1e-12 * np.max(np.abs(w), initial=1.0)
-    return SwapBlocks(
+    return _with_box32(
         _blocked(w, index),
         index,
         centre.T.copy(),
         np.transpose(axes, (1, 2, 0)).copy(),
         half.T.copy(),
+    )
+
+
+def _with_box32(wrenches, index, centre, axes, half):
+    size = (np.linalg.norm(centre, axis=0) + half.sum(axis=0)) * (1 + 1e-6)
+    box32 = (centre, axes * half[:, None, :], size)
+    return SwapBlocks(
+        wrenches, index, centre, axes, half, tuple(x.astype(np.float32) for x in box32)
     )
 
 
@@ -129,7 +147,7 @@ def cached_build(wrenches, folder, size: int = SWAP_BLOCK) -> SwapBlocks:
         return {name: getattr(blocks, name) for name in kept}
 
     saved = cached_arrays(os.path.join(folder, "blocks", f"{key}.npz"), make)
-    return SwapBlocks(_blocked(w, saved["index"]), *(saved[name] for name in kept))
+    return _with_box32(_blocked(w, saved["index"]), *(saved[name] for name in kept))
 
 
 def _thresholds(a, b, floor):
@@ -156,6 +174,26 @@ def _thresholds(a, b, floor):
     return jnp.where(usable, tau + 1e-7 * (jnp.abs(tau) + 1.0), 0.0), usable
 
 
+_EPS32 = 2.0**-24  # float32's unit roundoff
+
+
+def intervals(a, b, blocks: SwapBlocks):
+    """([7] low, [7] high): (nb,) float32 bounds of β_k = a_k·x + b_k over each block's box,
+    widened for the rounding of their float32 computation (see the module's docstring)."""
+    centre, scaled, size = blocks.box32
+    norms = jnp.sqrt(jnp.sum(a * a, axis=1))
+    slack = 32 * _EPS32 * (norms[:, None] * size[None, :] + jnp.abs(b)[:, None])
+    a, b, slack = a.astype(jnp.float32), b.astype(jnp.float32), slack.astype(jnp.float32)
+    low, high = [], []
+    for k in range(7):  # unrolled: one loop over blocks
+        mid = sum(a[k, c] * centre[c] for c in range(6)) + b[k]
+        reach = sum(jnp.abs(sum(a[k, c] * scaled[i, c] for c in range(6))) for i in range(6))
+        reach = reach + slack[k]
+        low.append(mid - reach)
+        high.append(mid + reach)
+    return low, high
+
+
 def live(a, b, floor, blocks: SwapBlocks):
     """(nb,) bool: the blocks that may hold a swap of squared quality above floor.
 
@@ -163,15 +201,8 @@ def live(a, b, floor, blocks: SwapBlocks):
     F_Q); floor: the squared quality a swap must beat; blocks: SwapBlocks.
     """
     tau, usable = _thresholds(a, b, floor)
-    low, high = [], []
-    for k in range(7):  # the interval of β_k over each box; unrolled: one loop over blocks
-        mid = sum(a[k, c] * blocks.centre[c] for c in range(6)) + b[k]
-        reach = sum(
-            jnp.abs(sum(a[k, c] * blocks.axes[i, c] for c in range(6))) * blocks.half[i]
-            for i in range(6)
-        )
-        low.append(mid - reach)
-        high.append(mid + reach)
+    tau = (tau + 4 * _EPS32 * (jnp.abs(tau) + 1.0)).astype(jnp.float32)
+    low, high = intervals(a, b, blocks)
     some = jnp.zeros(blocks.centre.shape[1], bool)
     for j in range(6):
         kept = high[j] > 0.5 * CLASSIFY_TOL
