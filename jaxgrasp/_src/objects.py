@@ -148,6 +148,10 @@ def load_object(
     - The default centre is the centroid of the points, with a CenterWarning: a single-view
       scan's centroid is not the object's centre, so pass center=.
 
+    With the persistent cache on (enable_persistent_cache; every command turns it on), a mesh
+    file's object is kept there and a later load reads it back (object_cache.py): the same
+    arrays and warning, and its `mesh` read from the file only when first asked for.
+
     Args:
       source: a mesh or point-cloud path (any mesh format trimesh reads), a trimesh.Trimesh,
         or a built-in name: "knight" (the 4750-triangle Staunton knight, mm) or "box" (1628
