@@ -95,7 +95,7 @@ def test_an_object_is_kept_per_file_content_centre_and_torque_scale(cache_on, tm
     cached, _ = loaded(str(path))
     assert same_object(cached, first)
     # a changed file is a new object: loaded again, not the kept one
-    shutil.copy(objects.importlib.resources.files("jaxgrasp") / "data" / "knight_4750.stl", path)
+    shutil.copy(objects.knight_file(), path)
     changed, _ = loaded(str(path))
     reference, _ = fresh(str(path))
     assert same_object(changed, reference) and changed.n_points != first.n_points

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import hashlib
 import importlib.metadata
-import importlib.resources
 import os
 import warnings
 
@@ -23,7 +22,7 @@ import numpy as np
 
 from jaxgrasp._src import compilation
 from jaxgrasp._src.errors import InputError
-from jaxgrasp._src.objects import CenterWarning, GraspObject
+from jaxgrasp._src.objects import CenterWarning, GraspObject, knight_file
 from jaxgrasp._src.stored import cached_arrays
 
 _VERSION = b"objects-1"  # part of the key: bump it when what is kept changes
@@ -97,7 +96,7 @@ def _key(path, center, torque_scale):
 
 def _file_bytes(path):
     if path == "knight":
-        return (importlib.resources.files("jaxgrasp") / "data" / "knight_4750.stl").read_bytes()
+        return knight_file().read_bytes()
     if path == "box":
         return b""  # made by code: its source is in the key
     with open(path, "rb") as f:

@@ -233,12 +233,16 @@ def box_mesh():
     return trimesh.Trimesh(np.concatenate(vertices), np.concatenate(faces), process=True)
 
 
+def knight_file():
+    """The built-in knight's STL file, as importlib.resources gives it."""
+    return importlib.resources.files("jaxgrasp") / "data" / "knight_4750.stl"
+
+
 def _read_mesh(path):
     import trimesh
 
     if path == "knight":
-        ref = importlib.resources.files("jaxgrasp") / "data" / "knight_4750.stl"
-        with importlib.resources.as_file(ref) as file:
+        with importlib.resources.as_file(knight_file()) as file:
             return trimesh.load(file, force="mesh"), "knight"
     if path == "box":
         return box_mesh(), "box"
