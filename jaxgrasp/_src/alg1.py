@@ -542,7 +542,8 @@ def _balanced(w) -> bool:
 _FC_POSSIBLE = weakref.WeakKeyDictionary()
 
 
-def _fc_possible_cached(obj, model):
+def fc_possible_cached(obj, model):
+    """fc_possible, answered once per object and model (and kept: _fc_possible_kept)."""
     answers = _FC_POSSIBLE.setdefault(obj, {})
     if model not in answers:
         answers[model] = _fc_possible_kept(obj, model)
@@ -604,7 +605,7 @@ def find_fc_grasps(
     if obj.n_points < n:
         raise InputError(f"{n} fingers need at least {n} points, the object has {obj.n_points}")
     keys = restart_keys(int(seed), int(first_restart), restarts)
-    if not _fc_possible_cached(obj, model):
+    if not fc_possible_cached(obj, model):
         return _nothing(restarts, n)
     if model.simplex:
         table = object_wrenches(obj, model)

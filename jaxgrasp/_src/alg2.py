@@ -26,8 +26,8 @@ from jaxgrasp._src import batching, compilation, progress, swap_blocks
 from jaxgrasp._src.checks import check_choice, check_count, check_grasps
 from jaxgrasp._src.contact import ContactModel, object_wrenches
 from jaxgrasp._src.objects import GraspObject
-from jaxgrasp._src.quality import grasp_qualities, simplex_facets
-from jaxgrasp._src.sizes import SWAP_BLOCKS_FROM, pad_points
+from jaxgrasp._src.quality import grasp_qualities, prefetch_simplex_qualities, simplex_facets
+from jaxgrasp._src.sizes import RESTART_CHUNK, SWAP_BLOCKS_FROM, pad_points
 from jaxgrasp._src.swap_blocks import block_qualities
 from jaxgrasp._src.tolerances import CLASSIFY_TOL, FC_TOL, IMPROVE_RTOL, TIE_RTOL
 
@@ -231,6 +231,7 @@ def optimize(
     finals, histories = g.copy(), [np.zeros(1) for _ in range(len(g))]
     if len(live):
         if model.simplex:
+            prefetch_simplex_qualities(table)  # loads beside the run, which needs it after
             run = functools.partial(_simplex_restarts, blocks=_swap_blocks(obj, table))
         else:
             run = _hull_restarts
@@ -255,9 +256,7 @@ def optimize(
 def _simplex_restarts(table, grasps, first, max_iter, blocks=None):
     """Seven frictionless fingers: every restart in the JAX loop, in chunks on every core.
     blocks: SwapBlocks of the table (NumPy), or None to score every point each iteration."""
-    wrenches_t = jnp.asarray(pad_points(np.ascontiguousarray(table[:, 0, :].T)))
-    if blocks is not None:
-        blocks = jax.tree_util.tree_map(jnp.asarray, blocks)
+    wrenches_t, blocks = jax.tree_util.tree_map(jnp.asarray, _simplex_inputs(table, blocks))
     finals = batching.map_chunks(
         lambda rows, active: compilation.run(
             _simplex_chunk, wrenches_t, blocks, rows, active, static=(first, max_iter)
@@ -266,6 +265,37 @@ def _simplex_restarts(table, grasps, first, max_iter, blocks=None):
     )
     histories = [h[: k + 1].copy() for h, k in zip(finals.history, finals.iteration)]
     return finals.grasp, histories
+
+
+def _simplex_inputs(table, blocks):
+    """_simplex_chunk's object arguments as NumPy: (6, N) wrenches padded by sizes.pad_points,
+    and the SwapBlocks (or None)."""
+    return pad_points(np.ascontiguousarray(table[:, 0, :].T)), blocks
+
+
+@compilation.x64
+def prefetch(obj: GraspObject, model: ContactModel, strategy: str, max_iter: int) -> list:
+    """Starts loading the kernels that optimize(obj, model, ..., strategy=strategy,
+    max_iter=max_iter) will run, in the background (compilation.prefetch): seven frictionless
+    fingers only, whose Algorithm 2 and qualities are one kernel each. synthesize calls it
+    before Algorithm 1, beside which their loading (0.3-0.5 s from the persistent cache) runs.
+
+    Returns:
+      The threads started.
+    """
+    if not model.simplex:
+        return []
+    table = object_wrenches(obj, model)
+    inputs = _simplex_inputs(table, _swap_blocks(obj, table))
+    inputs = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), inputs)
+    rows = jax.ShapeDtypeStruct((RESTART_CHUNK, model.fingers), jnp.int64)
+    active = jax.ShapeDtypeStruct((RESTART_CHUNK,), jnp.bool_)
+    static = (strategy == "first", max_iter)
+    threads = [
+        compilation.prefetch(_simplex_chunk, *inputs, rows, active, static=static),
+        prefetch_simplex_qualities(table),
+    ]
+    return [t for t in threads if t is not None]
 
 
 # Each object's SwapBlocks, built once (GraspObject arrays are read-only: they cannot go stale).

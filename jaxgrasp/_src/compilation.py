@@ -14,6 +14,7 @@ the kernel, its static arguments and its arguments' shapes and dtypes.
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import hashlib
 import os
@@ -24,8 +25,13 @@ import jax
 from jax import export
 
 _EXECUTABLES = {}
-_COMPILE_LOCK = threading.Lock()
-_COMPILE_SECONDS = [0.0]  # total spent compiling, read by the driver to report compile time apart
+_LOADING = {}  # key -> Future of the executable a thread is making now
+_LOCK = threading.Lock()  # guards both dicts and the two lists below
+# Wall time during which some call waited for an executable (two threads waiting on one
+# compile count it once), read by the driver to report compiling apart; and the calls waiting
+# now, since when.
+_COMPILE_SECONDS = [0.0]
+_WAITING = [0, 0.0]
 _TRACED_FOLDER = [None]  # where traced kernels are kept; set by enable_persistent_cache
 
 
@@ -36,7 +42,8 @@ def persistent_folder() -> str | None:
 
 
 def compile_seconds() -> float:
-    """Seconds this process has spent compiling kernels so far."""
+    """Seconds this process has waited for kernels to compile so far (wall time during which
+    a call waited; a kernel loaded in the background before it was needed adds nothing)."""
     return _COMPILE_SECONDS[0]
 
 
@@ -157,6 +164,44 @@ def x64(fn):
     return wrapper
 
 
+def _key(jitted, static, args):
+    leaves = jax.tree_util.tree_leaves(args)
+    return (
+        jitted,
+        static,
+        tuple((getattr(a, "shape", ()), str(getattr(a, "dtype", type(a)))) for a in leaves),
+    )
+
+
+def _executable(jitted, static, args, key):
+    """The executable of key: compiled here, or waited for while another thread makes it (two
+    threads meeting a new shape at once compile it once)."""
+    with _LOCK:
+        executable, pending = _EXECUTABLES.get(key), _LOADING.get(key)
+        mine = executable is None and pending is None
+        if mine:
+            pending = _LOADING[key] = concurrent.futures.Future()
+    if executable is not None:
+        return executable
+    if not mine:
+        try:
+            return pending.result()
+        except Exception:  # its maker failed (a prefetch): made here, where errors are the caller's
+            return _executable(jitted, static, args, key)
+    try:
+        executable = _lower(jitted, static, args).compile()
+    except BaseException as error:
+        with _LOCK:
+            del _LOADING[key]
+        pending.set_exception(error)
+        raise
+    with _LOCK:
+        _EXECUTABLES[key] = executable
+        del _LOADING[key]
+    pending.set_result(executable)
+    return executable
+
+
 def run(jitted, *args, static=()):
     """Calls a jax.jit-ted function through a cached ahead-of-time executable.
 
@@ -164,19 +209,53 @@ def run(jitted, *args, static=()):
       jitted: a jax.jit-wrapped function whose static arguments come first, as `static`.
       args: array arguments; their shapes and dtypes key the cache.
     """
-    leaves = jax.tree_util.tree_leaves(args)
-    key = (
-        jitted,
-        static,
-        tuple((getattr(a, "shape", ()), str(getattr(a, "dtype", type(a)))) for a in leaves),
-    )
+    key = _key(jitted, static, args)
     executable = _EXECUTABLES.get(key)
     if executable is None:
-        with _COMPILE_LOCK:  # two threads meeting a new shape at once compile it once
-            executable = _EXECUTABLES.get(key)
-            if executable is None:
-                start = time.perf_counter()
-                executable = _lower(jitted, static, args).compile()
-                _COMPILE_SECONDS[0] += time.perf_counter() - start
-                _EXECUTABLES[key] = executable
+        _waiting(1)
+        try:
+            executable = _executable(jitted, static, args, key)
+        finally:
+            _waiting(-1)
     return executable(*args)
+
+
+def _waiting(step):
+    """One more (step 1) or one fewer (-1) call waiting for an executable."""
+    now = time.perf_counter()
+    with _LOCK:
+        if _WAITING[0] == 0:
+            _WAITING[1] = now
+        _WAITING[0] += step
+        if _WAITING[0] == 0:
+            _COMPILE_SECONDS[0] += now - _WAITING[1]
+
+
+def prefetch(jitted, *args, static=()):
+    """Starts making run(jitted, *args, static=static)'s executable on a background thread, so
+    that loading it from the persistent cache (0.15-0.3 s a kernel, most of it outside the GIL)
+    or compiling it overlaps the work before it is needed. A later run with the same shapes
+    takes it, or waits for it; an error is left for that run to raise. Nothing is started when
+    it is made or being made already.
+
+    Returns:
+      The thread, or None.
+    """
+    key = _key(jitted, static, args)
+    with _LOCK:
+        if key in _EXECUTABLES or key in _LOADING:
+            return None
+    x64 = jax.config.jax_enable_x64  # the caller's: jax.enable_x64 holds per thread
+
+    def work():
+        with jax.enable_x64(x64):
+            try:
+                _executable(jitted, static, args, key)
+            except Exception:  # run() makes it again and raises where it is called
+                pass
+
+    # Not a daemon: an interpreter that exits while XLA compiles crashes (a segfault or an
+    # abort), so the exit waits for it. (The command leaves by os._exit, which waits for none.)
+    thread = threading.Thread(target=work, name="jaxgrasp-prefetch")
+    thread.start()
+    return thread

@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 
-from jaxgrasp._src import batching, compilation
-from jaxgrasp._src.alg1 import find_fc_grasps
+from jaxgrasp._src import alg2, batching, compilation
+from jaxgrasp._src.alg1 import fc_possible_cached, find_fc_grasps
 from jaxgrasp._src.alg2 import optimize
 from jaxgrasp._src.checks import check_choice, check_count
 from jaxgrasp._src.contact import ContactModel
@@ -64,7 +64,10 @@ def synthesize(
     restarts = check_count(restarts, "restarts")
     start = time.perf_counter()
     compiled_before = compilation.compile_seconds()
-    # Frictional Algorithm 2 runs on helper processes too: they start now, behind Algorithm 1.
+    # Seven fingers' Algorithm 2 and quality kernels load beside Algorithm 1, where it can find
+    # a grasp at all; frictional Algorithm 2 runs on helper processes too, started now.
+    if fc_possible_cached(obj, model):
+        alg2.prefetch(obj, model, strategy, max_iter_opt)
     with batching.helpers_ahead(0 if model.simplex else restarts):
         with bar("Algorithm 1", restarts, progress):
             fc = find_fc_grasps(
