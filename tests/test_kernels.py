@@ -19,7 +19,7 @@ from jaxgrasp._src import alg2, alg2_hull, swap_blocks
 from jaxgrasp._src.contact import object_wrenches
 from jaxgrasp._src.hull import closest_facet, hull
 from jaxgrasp._src.quality import simplex_facets
-from jaxgrasp._src.tolerances import CLASSIFY_TOL, IMPROVE_RTOL
+from jaxgrasp._src.tolerances import CLASSIFY_TOL, IMPROVE_RTOL, TIE_RTOL
 
 
 def test_swap_qualities_match_qhull_of_each_swap(knight):
@@ -150,11 +150,20 @@ def _reference_swaps(w, vertices, points):
     return np.max(np.where(np.all(b > 0, axis=-1) & ~flat, q, 0.0), axis=1)
 
 
+def _tie_rule(values, points, floor, first, none):
+    """Algorithm 2's rule in NumPy: the lowest point among the values above floor and, unless
+    first, within 2 TIE_RTOL of the largest (0 counting as a value: the blocks ruled out)."""
+    band = 0.0 if first else max(np.max(values), 0.0) * (1 - 2 * TIE_RTOL)
+    tied = (values > floor) & (values >= band)
+    return int(np.min(points[tied])) if tied.any() else none
+
+
 def test_swap_blocks_ruled_out_hold_no_improving_swap(knight):
     """A block ruled out holds no swap that beats the quality asked for: by every swapped
-    simplex's own inverse, and by the scoring kernel over all the points, whose values the blocks
-    scored reproduce bit for bit (so Algorithm 2 takes the same swaps). Besides each grasp's own
-    quality, higher ones (quantiles of its swaps' qualities) put many swaps near the line."""
+    simplex's own inverse, and by the scoring kernel over all the points; and the swap the
+    blocks pick, both strategies, is the one the rule picks over every point's score (so
+    Algorithm 2 takes the same swaps). Besides each grasp's own quality, higher ones (quantiles
+    of its swaps' qualities) put many swaps near the line."""
     w = object_wrenches(knight, jg.ContactModel(7))[:, 0, :]
     blocks = swap_blocks.build(w, 32)
     index = blocks.index[:-1].ravel()
@@ -163,11 +172,14 @@ def test_swap_blocks_ruled_out_hold_no_improving_swap(knight):
         device = jax.tree_util.tree_map(jnp.asarray, blocks)
         score = jax.jit(lambda a, b, cols: alg2.swap_qualities(a, b, cols)[0])
         live = jax.jit(swap_blocks.live)
-        scored = jax.jit(
-            lambda a, b, f, bl: swap_blocks.block_qualities(
-                lambda a, b, c: alg2.swap_qualities(a, b, c)[0], a, b, f, bl
+        chosen = {
+            first: jax.jit(
+                lambda a, b, f, bl, first=first: swap_blocks.block_choice(
+                    lambda a, b, c: alg2.swap_qualities(a, b, c)[0], a, b, f, bl, first, len(w)
+                )
             )
-        )
+            for first in (True, False)
+        }
         for grasp in _simplex_states(knight):
             a, b, _ = simplex_facets(jnp.asarray(w[grasp]))
             dist = np.asarray(b) / np.linalg.norm(np.asarray(a), axis=1)
@@ -187,10 +199,58 @@ def test_swap_blocks_ruled_out_hold_no_improving_swap(knight):
                 assert not np.any((everywhere > floor) & ~mask)
                 assert np.all(mask[reference > radius * (1 + 1e-9)])
                 near += int(np.sum((reference > radius) & (reference < radius * 1.01)))
-                values = np.asarray(scored(a, b, floor, device))[:-1].ravel()
-                np.testing.assert_array_equal(values[mask], everywhere[mask])
-                assert not values[~mask].any()
+                for first in (True, False):  # the point the blocks pick: every point's rule
+                    expected = _tie_rule(everywhere, index, floor, first, len(w))
+                    assert int(chosen[first](a, b, floor, device)) == expected
     assert near > 100 and ruled_out > 0
+
+
+@pytest.mark.parametrize("first", [True, False])
+def test_block_choice_is_the_rule_over_every_point_with_ties_across_groups(first):
+    """The blocks' choice (groups of SWAP_GROUP blocks, scored one group after another) is the
+    rule over all the points, also with exact ties and ties within the band but not exact in
+    different groups (which send "best" to its second pass), and with nothing above floor.
+    The scores are the wrenches' first coordinate, planted."""
+    rng = np.random.default_rng(11)
+    n = 32 * 80  # 80 blocks: 5 groups
+    w = rng.normal(size=(n, 6))
+    top = 3.0
+    cases = {
+        "exact ties": [top, top, top],
+        "ties within the band": [top, top * (1 - 1.5 * TIE_RTOL), top * (1 - 0.5 * TIE_RTOL)],
+        "just outside the band": [top, top * (1 - 3 * TIE_RTOL)],
+        "one best": [top],
+    }
+    checked = 0
+    with jax.enable_x64(True):
+        for planted in cases.values():
+            x = rng.uniform(0.0, 2.0, n)
+            spots = rng.choice(n, len(planted), replace=False)
+            x[spots] = planted
+            w[:, 0] = x
+            blocks = swap_blocks.build(w, 32)
+            groups = len({int(np.flatnonzero((blocks.index == p).any(1))[0]) // 16 for p in spots})
+            device = jax.tree_util.tree_map(jnp.asarray, blocks)
+            nb = blocks.index.shape[0] - 1
+            for mask in (np.ones(nb, bool), rng.random(nb) < 0.6):
+                live = np.repeat(mask, 32)
+                values = np.where(live, blocks.wrenches[0, :-1].ravel(), 0.0)
+                for floor in (1.0, 2.5, 4.0):
+                    got = swap_blocks._choice(
+                        lambda a, b, c: c[0],
+                        None,
+                        None,
+                        floor,
+                        device,
+                        jnp.asarray(mask),
+                        first,
+                        n,
+                    )
+                    index = blocks.index[:-1].ravel()
+                    assert int(got) == _tie_rule(values, index, floor, first, n)
+                    checked += 1
+            assert groups > 1 or len(planted) == 1  # the planted points span groups
+    assert checked == 24
 
 
 def test_swap_block_thresholds_are_where_a_facet_reaches_the_quality(knight):

@@ -28,8 +28,8 @@ from jaxgrasp._src.contact import ContactModel, object_wrenches
 from jaxgrasp._src.objects import GraspObject
 from jaxgrasp._src.quality import grasp_qualities, prefetch_simplex_qualities, simplex_facets
 from jaxgrasp._src.sizes import RESTART_CHUNK, SWAP_BLOCKS_FROM, pad_points
-from jaxgrasp._src.swap_blocks import block_qualities
-from jaxgrasp._src.tolerances import CLASSIFY_TOL, FC_TOL, IMPROVE_RTOL, TIE_RTOL
+from jaxgrasp._src.swap_blocks import block_choice, tie_rule
+from jaxgrasp._src.tolerances import CLASSIFY_TOL, FC_TOL, IMPROVE_RTOL
 
 STRATEGIES = ("best", "first")
 
@@ -152,16 +152,13 @@ def _simplex_optimize(wrenches_t, blocks, grasp, active, first, max_iter):
         order = jnp.append(jnp.arange(6) + (jnp.arange(6) >= q_idx), q_idx)
         a, b = a[order], b[order]
         floor = (state.quality * (1 + IMPROVE_RTOL)) ** 2
-        if blocks is None:
-            best, index = swap_qualities(a, b, wrenches_t)[0], jnp.arange(n)
-        else:  # the same values where a swap may improve, 0 in the blocks ruled out
-            best, index = block_qualities(_scores, a, b, floor, blocks), blocks.index
         # The tie rule, for both strategies: the lowest point index (a point has one FC swap).
         # "first" takes the first improving swap, "best" the first within TIE_RTOL of the best
         # (squared qualities here), so that rounding differences between builds rarely matter.
-        band = jnp.where(first, 0.0, jnp.max(best) * (1 - 2 * TIE_RTOL))
-        tied = (best > floor) & (best >= band)
-        point = jnp.min(jnp.where(tied, index, n))
+        if blocks is None:
+            point = tie_rule(swap_qualities(a, b, wrenches_t)[0], jnp.arange(n), floor, first, n)
+        else:  # the same point, from the blocks where a swap may improve
+            point = block_choice(_scores, a, b, floor, blocks, first, n)
         # A contact never replaces itself: in a badly conditioned simplex rounding can put the
         # grasp's own point beyond F_Q, and such a "swap" would change nothing, max_iter times.
         improved = (point < n) & ~jnp.any(state.grasp == point)

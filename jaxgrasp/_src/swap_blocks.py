@@ -44,7 +44,7 @@ import numpy as np
 from jaxgrasp._src import compilation
 from jaxgrasp._src.sizes import SWAP_BLOCK, SWAP_GROUP
 from jaxgrasp._src.stored import cached_arrays
-from jaxgrasp._src.tolerances import CLASSIFY_TOL
+from jaxgrasp._src.tolerances import CLASSIFY_TOL, TIE_RTOL
 
 
 @compilation.traced_tree
@@ -214,21 +214,80 @@ def live(a, b, floor, blocks: SwapBlocks):
     return some & (low[6] < -0.5 * CLASSIFY_TOL)
 
 
-def block_qualities(score, a, b, floor, blocks: SwapBlocks):
-    """(nb + 1, B) score(a, b, columns) of every point in a live block, 0 elsewhere.
+def tie_rule(values, points, floor, first, none):
+    """The swap Algorithm 2 takes among scored points: the lowest point index among the squared
+    qualities above floor and, unless first, within 2 TIE_RTOL of the largest; `none` where
+    none is above floor. values, points: (P,) (any shape); first: a Python bool."""
+    band = 0.0 if first else jnp.max(values) * (1 - 2 * TIE_RTOL)
+    tied = (values > floor) & (values >= band)
+    return jnp.min(jnp.where(tied, points, none))
 
-    score: swap_qualities' first output for (6, P) columns. The live blocks are scored
-    SWAP_GROUP at a time, in order."""
+
+def block_choice(score, a, b, floor, blocks: SwapBlocks, first, none):
+    """tie_rule over every point, from the live blocks alone (a block ruled out holds no swap
+    above floor): the point Algorithm 2 swaps in, or `none`.
+
+    score: swap_qualities' first output for (6, P) columns; first: a Python bool."""
+    return _choice(score, a, b, floor, blocks, live(a, b, floor, blocks), first, none)
+
+
+def _choice(score, a, b, floor, blocks, mask, first, none):
+    """block_choice for the blocks of `mask` (nb,), scored SWAP_GROUP at a time, in order,
+    without a buffer of every point's score (zeroing it, scattering into it and reducing it
+    took 15-20 % of "first"'s iterations at 62,500 points, one core).
+
+    "first" keeps the lowest point above floor. "best" keeps the largest score so far and the
+    lowest point that the rule of each group reaching it picks (such a group's band is the
+    band; exact ties across groups are common, see alg2.swap_qualities). A group whose largest
+    is within the band but below the largest applied a lower band of its own: then (rare: no
+    iteration of 836 on the original knight) the live blocks are scored again into a buffer
+    of every point, 0 in the blocks ruled out, and tie_rule decides."""
     nb, size = blocks.index.shape[0] - 1, blocks.index.shape[1]
-    mask = live(a, b, floor, blocks)
     # the live blocks first, in order; then the extra block, whose slots are never FC
     position = jnp.where(mask, jnp.cumsum(mask) - 1, nb + SWAP_GROUP)
     ids = jnp.full(nb + SWAP_GROUP, nb).at[position].set(jnp.arange(nb), mode="drop")
-
-    def group(i, out):
-        chosen = jax.lax.dynamic_slice_in_dim(ids, i * SWAP_GROUP, SWAP_GROUP)
-        values = score(a, b, blocks.wrenches[:, chosen, :].reshape(6, -1))
-        return out.at[chosen].set(values.reshape(SWAP_GROUP, size))
-
     groups = (jnp.sum(mask) + SWAP_GROUP - 1) // SWAP_GROUP
-    return jax.lax.fori_loop(0, groups, group, jnp.zeros((nb + 1, size), a.dtype))
+
+    def group(i):
+        chosen = jax.lax.dynamic_slice_in_dim(ids, i * SWAP_GROUP, SWAP_GROUP)
+        return chosen, score(a, b, blocks.wrenches[:, chosen, :].reshape(6, -1))
+
+    if first:
+
+        def lowest(i, point):
+            chosen, values = group(i)
+            points = blocks.index[chosen].reshape(-1)
+            return jnp.minimum(point, tie_rule(values, points, floor, True, none))
+
+        return jax.lax.fori_loop(0, groups, lowest, jnp.asarray(none, blocks.index.dtype))
+
+    def streamed(i, carry):
+        top, point, near = carry
+        chosen, values = group(i)
+        high = jnp.max(values)
+        mine = tie_rule(values, blocks.index[chosen].reshape(-1), floor, False, none)
+        above, same = high > top, high == top
+        # a group within the band of the largest but not at it: its own rule used a lower band
+        near = jnp.where(above, top >= high * (1 - 2 * TIE_RTOL), near)
+        near |= ~above & ~same & (high >= top * (1 - 2 * TIE_RTOL)) & (high > floor)
+        point = jnp.where(above, mine, jnp.where(same, jnp.minimum(point, mine), point))
+        return jnp.maximum(top, high), point, near
+
+    init = (
+        jnp.zeros((), blocks.wrenches.dtype),
+        jnp.asarray(none, blocks.index.dtype),
+        jnp.asarray(False),
+    )
+    top, point, near = jax.lax.fori_loop(0, groups, streamed, init)
+
+    def everywhere(_):
+        def scattered(i, out):
+            chosen, values = group(i)
+            return out.at[chosen].set(values.reshape(SWAP_GROUP, size))
+
+        out = jax.lax.fori_loop(
+            0, groups, scattered, jnp.zeros((nb + 1, size), blocks.wrenches.dtype)
+        )
+        return tie_rule(out, blocks.index, floor, False, none)
+
+    return jax.lax.cond(near & (top > floor), everywhere, lambda _: point, None)
