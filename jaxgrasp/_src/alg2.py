@@ -271,28 +271,21 @@ def _simplex_inputs(table, blocks):
 
 
 @compilation.x64
-def prefetch(obj: GraspObject, model: ContactModel, strategy: str, max_iter: int) -> list:
+def prefetch(obj: GraspObject, model: ContactModel, strategy: str, max_iter: int) -> None:
     """Starts loading the kernels that optimize(obj, model, ..., strategy=strategy,
     max_iter=max_iter) will run, in the background (compilation.prefetch): seven frictionless
     fingers only, whose Algorithm 2 and qualities are one kernel each. synthesize calls it
-    before Algorithm 1, beside which their loading (0.3-0.5 s from the persistent cache) runs.
-
-    Returns:
-      The threads started.
-    """
+    before Algorithm 1, beside which their loading (0.3-0.5 s from the persistent cache) runs."""
     if not model.simplex:
-        return []
+        return
     table = object_wrenches(obj, model)
     inputs = _simplex_inputs(table, _swap_blocks(obj, table))
     inputs = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), inputs)
     rows = jax.ShapeDtypeStruct((RESTART_CHUNK, model.fingers), jnp.int64)
     active = jax.ShapeDtypeStruct((RESTART_CHUNK,), jnp.bool_)
     static = (strategy == "first", max_iter)
-    threads = [
-        compilation.prefetch(_simplex_chunk, *inputs, rows, active, static=static),
-        prefetch_simplex_qualities(table),
-    ]
-    return [t for t in threads if t is not None]
+    compilation.prefetch(_simplex_chunk, *inputs, rows, active, static=static)
+    prefetch_simplex_qualities(table)
 
 
 # Each object's SwapBlocks, built once (GraspObject arrays are read-only: they cannot go stale).

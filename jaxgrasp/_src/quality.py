@@ -188,17 +188,12 @@ def is_force_closure(obj: GraspObject, model: ContactModel, grasps: ArrayLike) -
     return quality(obj, model, grasps) > 0
 
 
-def _simplex_table(table):
-    """The seven-finger quality kernel's (6, N) wrenches from an (N, 1, 6) table."""
-    return jnp.asarray(np.ascontiguousarray(table[:, 0, :].T))
-
-
 def prefetch_simplex_qualities(table):
     """Starts loading grasp_qualities' seven-finger kernel for an (N, 1, 6) table in the
     background (compilation.prefetch)."""
     grasps = jax.ShapeDtypeStruct((SIMPLEX_CALL, 7), jnp.int64)
-    wrenches = jax.ShapeDtypeStruct((6, len(table)), jnp.float64)  # _simplex_table's
-    return compilation.prefetch(_simplex_quality_batch, wrenches, grasps)
+    wrenches = jax.ShapeDtypeStruct((6, len(table)), jnp.float64)  # grasp_qualities' `flat`
+    compilation.prefetch(_simplex_quality_batch, wrenches, grasps)
 
 
 def grasp_qualities(obj, model, grasps, table=None):
@@ -209,7 +204,7 @@ def grasp_qualities(obj, model, grasps, table=None):
     if len(live) == 0:
         return out
     if model.simplex:
-        flat = _simplex_table(table)
+        flat = jnp.asarray(np.ascontiguousarray(table[:, 0, :].T))
         chunk = SIMPLEX_CALL  # one compiled shape; chunks spread over threads
 
         def one(start):

@@ -66,7 +66,7 @@ def synthesize(
     compiled_before = compilation.compile_seconds()
     # Seven fingers' Algorithm 2 and quality kernels load beside Algorithm 1, where it can find
     # a grasp at all; frictional Algorithm 2 runs on helper processes too, started now.
-    if fc_possible_cached(obj, model):
+    if model.simplex and fc_possible_cached(obj, model):
         alg2.prefetch(obj, model, strategy, max_iter_opt)
     with batching.helpers_ahead(0 if model.simplex else restarts):
         with bar("Algorithm 1", restarts, progress):
