@@ -177,12 +177,13 @@ def test_no_fc_possible_from_the_cache_as_from_the_lp(cache_on):
 
 
 def test_the_command_runs_from_the_kept_object(tmp_path):
-    """`jaxgrasp synth` twice on one mesh: the second run loads the kept object (no trimesh)
-    and gives the same result file."""
+    """`jaxgrasp synth` twice on one mesh: the second run loads the kept object (no trimesh,
+    no SciPy beyond its package) and gives the same result file."""
     env = dict(os.environ, JAXGRASP_CACHE=str(tmp_path / "cache"))
     code = (
         "import sys; from jaxgrasp._src.cli import main; status = main(sys.argv[1:])\n"
-        "print(status, 'trimesh' in sys.modules, 'scipy.optimize' in sys.modules, file=sys.stderr)"
+        "print(status, *(m in sys.modules for m in ('trimesh', 'scipy.optimize', 'scipy.linalg')),"
+        " file=sys.stderr)"
     )
     outputs = []
     for run in range(2):
@@ -194,7 +195,8 @@ def test_the_command_runs_from_the_kept_object(tmp_path):
         assert done.returncode == 0, done.stderr
         outputs.append(done.stderr.strip().splitlines()[-1])
         assert out.exists()
-    assert outputs == ["0 True True", "0 False False"]
+    # (trimesh imports scipy.linalg; jaxlib's LAPACK no longer does: compilation._lapack_ready)
+    assert outputs == ["0 True True True", "0 False False False"]
     first, second = (json.loads((tmp_path / f"run{r}.json").read_text()) for r in range(2))
     assert first["runs"] == second["runs"] and first["object"] == second["object"]
 

@@ -5,6 +5,9 @@ that made each, compare results with plain `jax.jit` calls bit for bit, and chec
 failure in the background is the caller's error, not a lost one.
 """
 
+import os
+import subprocess
+import sys
 import threading
 import time
 import weakref
@@ -175,3 +178,33 @@ def test_kernels_made_in_the_background_give_the_same_results(knight, monkeypatc
     assert sum(thread == "jaxgrasp-prefetch" for _, thread in made) == 2
     for a, b in zip(plain, background):
         np.testing.assert_array_equal(a, b)
+
+
+_LAPACK_CHECK = """
+import sys
+import numpy as np, jax, jax.numpy as jnp
+from jaxgrasp._src import compilation
+compilation.enable_persistent_cache(sys.argv[1])
+m = np.array([[4.0, 1, 0, 2], [1, 3, 1, 0], [0, 1, 2, 1], [2, 0, 1, 5]])
+with jax.enable_x64(True):
+    inverse = np.asarray(compilation.run(jax.jit(jnp.linalg.inv), m))  # LU: a LAPACK call
+before = 'scipy.linalg' in sys.modules
+import scipy.linalg  # the ordinary import, after jaxlib took its LAPACK
+assert np.allclose(inverse, scipy.linalg.inv(m), rtol=1e-13, atol=1e-15)
+assert scipy.linalg.cython_blas.__name__ == 'scipy.linalg.cython_blas'
+print(before, np.abs(inverse @ m - np.eye(4)).max() < 1e-14)
+"""
+
+
+def test_kernels_get_lapack_without_importing_scipy_linalg(tmp_path):
+    """jaxlib takes LAPACK from SciPy's Cython modules, which imported all of scipy.linalg
+    (0.14-0.21 s of a command); `_lapack_ready` hands them over alone. A kernel calling LAPACK
+    gives NumPy's answer, traced (first process) and loaded from the cache (second), without
+    scipy.linalg; importing it afterwards is the ordinary import."""
+    for _ in range(2):
+        done = subprocess.run(
+            [sys.executable, "-c", _LAPACK_CHECK, str(tmp_path)], capture_output=True, text=True
+        )
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.split() == ["False", "True"]
+    assert os.listdir(tmp_path / "traced")  # the second process loaded the traced kernel

@@ -17,7 +17,10 @@ from __future__ import annotations
 import concurrent.futures
 import functools
 import hashlib
+import importlib.machinery
+import importlib.util
 import os
+import sys
 import threading
 import time
 
@@ -173,9 +176,57 @@ def _key(jitted, static, args):
     )
 
 
+_LAPACK_MODULES = ("scipy.linalg.cython_blas", "scipy.linalg.cython_lapack")
+_LAPACK_LOCK = threading.Lock()
+_LAPACK_READY = [False]
+
+
+def _lapack_ready():
+    """Hands jaxlib its LAPACK before our first kernel, without `scipy.linalg`'s import.
+
+    jaxlib takes the LAPACK routines of its CPU kernels from SciPy's two Cython modules, and
+    importing those imports all of `scipy.linalg` first: 0.14-0.21 s of a command that uses no
+    other part of it (loading a kept kernel asks for LAPACK whether or not the kernel calls it).
+    The two modules are loaded from their files instead (0.015 s), put where jaxlib's import
+    finds them for its one initialisation, and taken out again, so that a later `import
+    scipy.linalg` is the ordinary one (it reuses them). Anything unexpected (another SciPy
+    layout, another JAX) leaves it to jaxlib, as before."""
+    with _LAPACK_LOCK:
+        if _LAPACK_READY[0]:
+            return
+        _LAPACK_READY[0] = True
+        if "scipy.linalg" in sys.modules:
+            return
+        placed = []
+        try:
+            import scipy
+            from jax._src.lax import linalg  # initialize_lapack: what jax.export calls
+
+            folder = os.path.join(os.path.dirname(scipy.__file__), "linalg")
+            for name in _LAPACK_MODULES:
+                stem = os.path.join(folder, name.rsplit(".", 1)[1])
+                path = next(
+                    stem + suffix
+                    for suffix in importlib.machinery.EXTENSION_SUFFIXES
+                    if os.path.exists(stem + suffix)
+                )
+                spec = importlib.util.spec_from_file_location(name, path)
+                module = importlib.util.module_from_spec(spec)
+                spec.loader.exec_module(module)
+                sys.modules[name] = module
+                placed.append(name)
+            linalg.initialize_lapack()
+        except Exception:  # jaxlib imports scipy.linalg itself when it needs it
+            pass
+        finally:
+            for name in placed:
+                sys.modules.pop(name, None)
+
+
 def _executable(jitted, static, args, key):
     """The executable of key: compiled here, or waited for while another thread makes it (two
     threads meeting a new shape at once compile it once)."""
+    _lapack_ready()
     with _LOCK:
         executable, pending = _EXECUTABLES.get(key), _LOADING.get(key)
         mine = executable is None and pending is None
