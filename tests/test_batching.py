@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import jaxgrasp as jg
-from jaxgrasp._src import batching
+from jaxgrasp._src import batching, compilation
 
 
 def slow_square(shared, x):
@@ -19,6 +19,14 @@ def slow_square(shared, x):
     if x == bad or (x >= helpers_from and os.getpid() != PARENT):
         raise ValueError(f"item {x}")
     return os.getpid(), x * x
+
+
+def where_kept(shared, x):
+    """(pid, the persistent cache folder, whether scipy.spatial is imported) where x runs."""
+    import sys
+
+    time.sleep(shared)
+    return os.getpid(), compilation.persistent_folder(), "scipy.spatial" in sys.modules
 
 
 # The helpers import this module anew, with this process's environment: the pid stays ours.
@@ -107,3 +115,16 @@ def test_helpers_started_ahead_are_taken_or_killed(two_workers):
     assert ahead and unused and not batching._AHEAD
     for helper in ahead + unused:
         assert helper.process.wait(timeout=10) is not None  # killed, none left running
+
+
+@pytest.mark.parametrize("cache", [False, True])
+def test_helpers_use_the_parents_persistent_cache(two_workers, tmp_path, monkeypatch, cache):
+    """A helper loads kernels from the cache folder the parent uses (its first restart compiled
+    them for 0.44 s without it), or none when the parent has none; and has Qhull imported
+    before its first item."""
+    folder = str(tmp_path) if cache else None
+    traced = str(tmp_path / "traced") if cache else None
+    monkeypatch.setattr(compilation, "_TRACED_FOLDER", [traced])
+    out = batching.spread(where_kept, 0.1, range(60))
+    in_helpers = {(folder_, spatial) for pid, folder_, spatial in out if pid != os.getpid()}
+    assert in_helpers == {(folder, True)}

@@ -15,7 +15,7 @@ import jax
 import numpy as np
 import threadpoolctl
 
-from jaxgrasp._src import progress
+from jaxgrasp._src import compilation, progress
 from jaxgrasp._src.sizes import RESTART_CHUNK
 
 # One thread per core: JAX releases the GIL while an executable runs, and so does Qhull for
@@ -204,7 +204,8 @@ class _Helper:
         """Hands the process fn and shared, and waits until it is ready."""
         if self.process is None:
             self.launch()
-        pickle.dump((fn, shared), self.process.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+        message = (fn, shared, compilation.persistent_folder())
+        pickle.dump(message, self.process.stdin, protocol=pickle.HIGHEST_PROTOCOL)
         self.process.stdin.flush()
         if pickle.load(self.process.stdout)[0] != "ready":
             raise RuntimeError("the helper did not start")

@@ -3,9 +3,10 @@
     python -m jaxgrasp._src.helper
 
 Started by the parent with pipes on stdin and stdout, in a session of its own (a Ctrl-C at the
-terminal reaches the parent, which kills it). Messages are pickles: first (fn, shared), fn a
-module-level function; then one item at a time, each answered by ("ok", result) or
-("error", message). It says ("ready", None) once it can work, and stops at the end of its input.
+terminal reaches the parent, which kills it). Messages are pickles: first (fn, shared, cache),
+fn a module-level function and cache the parent's persistent cache folder (or None); then one
+item at a time, each answered by ("ok", result) or ("error", message). It says ("ready", None)
+once it can work, and stops at the end of its input.
 """
 
 from __future__ import annotations
@@ -20,11 +21,19 @@ def main() -> None:
     protocol_out = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)
     protocol_in = sys.stdin.buffer
+    # At once, as the parent may start this ahead of its work: jaxgrasp, and the Qhull of the
+    # hull path, the work helpers do (frictional Algorithm 2; importing scipy.spatial made the
+    # first restart 0.3-0.5 s longer).
+    import scipy.spatial  # noqa: F401
     import threadpoolctl
 
-    import jaxgrasp  # noqa: F401  (at once: the parent may start this ahead of its work)
+    import jaxgrasp  # noqa: F401
 
-    fn, shared = pickle.load(protocol_in)  # imports fn's module
+    fn, shared, cache = pickle.load(protocol_in)  # imports fn's module
+    if cache is not None:  # the parent's persistent cache: its kernels load instead of compiling
+        from jaxgrasp._src.compilation import enable_persistent_cache
+
+        enable_persistent_cache(cache)
 
     threadpoolctl.threadpool_limits(limits=1, user_api="blas")  # one core: the parent has the rest
 
