@@ -197,16 +197,17 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers, call=BOUND_CA
     return np.concatenate([np.asarray(o) for o in out])[: len(candidates), :n_rest].astype(float)
 
 
-def _deciding_directions(candidate_wrenches, directions, rest, count):
+def _deciding_directions(candidate_wrenches, rows, directions, rest, count):
     """The `count` directions that most often give the bound (are the argmin) for a sample of
-    DECIDING_SAMPLE candidates, evenly spread, in index order.
+    DECIDING_SAMPLE of the candidates `rows`, evenly spread, in index order (only the sample's
+    wrenches are gathered: all of them took 0.5 ms of a W6 iteration).
 
     Where the bound is decided varies little between candidates beyond one facet: on the YCB
     drill with four fingers, 64 directions so chosen leave a few hundred candidates whose
     bound over them reaches the exact top bound; the 256 of least rest support (the choice
     before) left thousands.
     """
-    pick = np.linspace(0, len(candidate_wrenches) - 1, DECIDING_SAMPLE).astype(np.int64)
+    pick = rows[np.linspace(0, len(rows) - 1, DECIDING_SAMPLE).astype(np.int64)]
     support = _supports(candidate_wrenches[pick], directions)  # (S, U)
     deciding = np.argmin(np.maximum(rest[None], support[:, None]), axis=-1)  # (S, J)
     counts = np.bincount(deciding.ravel(), minlength=len(directions))
@@ -259,7 +260,7 @@ def candidate_bounds(
     rows = np.flatnonzero(np.max(bounds, axis=1) > threshold)
     if len(rows) > 2 * BOUND_BLOCK and len(directions) > 2 * BOUND_FIRST_PASS:
         deciding = _deciding_directions(
-            candidate_wrenches[rows], directions, rest, BOUND_FIRST_PASS
+            candidate_wrenches, rows, directions, rest, BOUND_FIRST_PASS
         )
         bounds[rows] = over(deciding, tables.fast)(rows) + tables.margin
         rows = rows[np.max(bounds[rows], axis=1) > threshold]
