@@ -35,8 +35,12 @@ PARENT = int(os.environ.setdefault("JAXGRASP_TEST_SPREAD_PARENT", str(os.getpid(
 
 @pytest.fixture
 def two_workers(monkeypatch):
+    """Two workers, helpers from the first item, and no helper kept from another test."""
     monkeypatch.setattr(batching, "WORKERS", 2)
     monkeypatch.setattr(batching, "HELPERS_FROM", 1)
+    batching.stop_helpers()
+    yield
+    batching.stop_helpers()
 
 
 def test_spread_keeps_the_order_and_uses_a_helper(two_workers):
@@ -110,6 +114,8 @@ def test_helpers_started_ahead_are_taken_or_killed(two_workers):
         assert not batching._AHEAD  # taken
     assert [value for _, value in out] == [x * x for x in range(40)]
     assert {pid for pid, _ in out} - {os.getpid()}  # a helper ready from the start took some
+    assert batching._IDLE == ahead  # it worked, so it waits for the next spread
+    batching.stop_helpers()
     with batching.helpers_ahead(40):
         unused = list(batching._AHEAD)
     assert ahead and unused and not batching._AHEAD
@@ -128,3 +134,45 @@ def test_helpers_use_the_parents_persistent_cache(two_workers, tmp_path, monkeyp
     out = batching.spread(where_kept, 0.1, range(60))
     in_helpers = {(folder_, spatial) for pid, folder_, spatial in out if pid != os.getpid()}
     assert in_helpers == {(folder, True)}
+
+
+def test_a_helper_waits_for_the_next_spread_and_leaves_when_idle(two_workers, monkeypatch):
+    """A helper that worked takes the next spread's items at once (the same process, no new
+    launch, the new shared values); once idle longer than HELPER_IDLE_S it exits by itself, and
+    the next spread starts a new one. helpers_ahead starts none while one waits."""
+    monkeypatch.setattr(batching, "HELPER_IDLE_S", 3.0)
+    first = batching.spread(slow_square, (0.1, None, 10**9), range(60))  # a helper starts in ~2 s
+    (helper,) = batching._IDLE
+    launched, launch = [], batching._Helper.launch
+    monkeypatch.setattr(
+        batching._Helper, "launch", lambda self: launched.append(self) or launch(self)
+    )
+    with batching.helpers_ahead(40):
+        assert not batching._AHEAD
+        second = batching.spread(slow_square, (0.01, 7, 10**9), [x for x in range(40) if x != 7])
+    assert [v for _, v in second] == [x * x for x in range(40) if x != 7]
+    helper_pids = {pid for pid, _ in first + second} - {os.getpid()}
+    assert len(helper_pids) == 1 and helper.process.pid in helper_pids and not launched
+    assert batching._IDLE == [helper]
+    assert helper.process.wait(timeout=30) == 0  # left by itself after 3 s at rest
+    third = batching.spread(slow_square, (0.05, None, 10**9), range(40))
+    assert [v for _, v in third] == [x * x for x in range(40)] and len(launched) == 1
+
+
+def test_no_helper_is_kept_after_an_error(two_workers):
+    """An item's exception ends the run with its helpers killed, none kept."""
+    with pytest.raises(ValueError, match="item 3"):
+        batching.spread(slow_square, (0.05, 3, 10**9), range(40))
+    assert not batching._IDLE
+
+
+def test_a_kept_helper_serves_only_runs_with_its_cache(two_workers, tmp_path, monkeypatch):
+    """A helper keeps the persistent cache it was first given: a run with another cache (here:
+    one turned on after it) gets a new helper, with that cache, and the old one is ended."""
+    batching.spread(where_kept, 0.1, range(60))  # a helper starts in about 2 s
+    (old,) = batching._IDLE
+    monkeypatch.setattr(compilation, "_TRACED_FOLDER", [str(tmp_path / "traced")])
+    out = batching.spread(where_kept, 0.1, range(60))
+    in_helpers = {(pid, folder) for pid, folder, _ in out if pid != os.getpid()}
+    assert in_helpers and all(f == str(tmp_path) and p != old.process.pid for p, f in in_helpers)
+    assert old.process.wait(timeout=10) is not None

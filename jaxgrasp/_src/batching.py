@@ -94,15 +94,26 @@ def spread(fn, shared, items, done=lambda: None):
     has started, so a run that ends first is done here alone (the helpers still starting are
     killed). Fewer than HELPERS_FROM items, or one worker: thread_map. An item a helper fails is
     run here, so that its exception is raised as it is. done() is called as each item finishes.
+
+    The helpers that worked wait for the next spread() of this process (`_IDLE`), which then
+    starts at full speed: a new helper spends 1.5-2 s importing jaxgrasp and Qhull and making
+    its kernels before its first item, in every call of a sweep. An idle helper drops the run's
+    arrays, and exits after HELPER_IDLE_S without work, or when this process ends.
     """
     items = list(items)
     if WORKERS == 1 or len(items) < HELPERS_FROM:
         return thread_map(lambda x: (fn(shared, x), done())[0], items)
     results, todo = [None] * len(items), collections.deque(range(len(items)))
     lock = threading.Lock()
-    with _LOCK:  # those started ahead (helpers_ahead) first
-        helpers = [_AHEAD.pop() for _ in range(min(len(_AHEAD), WORKERS - 1))]
+    with _LOCK:  # those waiting since an earlier run first, then those started ahead
+        helpers = [h for h in _IDLE if h.reusable()][: WORKERS - 1]
+        for helper in set(_IDLE) - set(helpers):
+            helper.kill()
+        _IDLE.clear()
+        helpers += [_AHEAD.pop() for _ in range(min(len(_AHEAD), WORKERS - 1 - len(helpers)))]
     helpers += [_Helper() for _ in range(WORKERS - 1 - len(helpers))]
+    for helper in helpers:
+        helper.ready = None
 
     def take(helper=None):  # the next item, or None; a helper must be ready, this thread not
         with lock:
@@ -128,6 +139,7 @@ def spread(fn, shared, items, done=lambda: None):
             with lock:
                 if current is not None and results[current] is None:
                     todo.appendleft(current)
+                helper.ready = False  # not kept either
             helper.kill()
 
     threads = [threading.Thread(target=feed, args=(h,), daemon=True) for h in helpers]
@@ -147,14 +159,36 @@ def spread(fn, shared, items, done=lambda: None):
                 for thread in threads:
                     thread.join()
                 if not todo:  # (a helper that failed left its item here)
-                    return results
-    finally:
+                    break
+    except BaseException:  # Ctrl-C or an item's error: no helper is kept
         for helper in helpers:
             helper.kill()
+        raise
+    kept = [helper for helper in helpers if helper.ready is True and helper.rest()]
+    for helper in set(helpers) - set(kept):
+        helper.kill()
+    with _LOCK:
+        _IDLE.extend(kept)
+    return results
 
 
 _LOCK = threading.Lock()
 _AHEAD = []  # helpers started by helpers_ahead, not yet taken by a spread()
+_IDLE = []  # helpers that worked in an earlier spread(), waiting for the next
+
+# An idle helper exits after this long without work (as loky's workers do after 300 s), so that
+# a notebook's kernel does not keep one for its whole life.
+HELPER_IDLE_S = 300.0
+
+
+def stop_helpers():
+    """Ends the helper processes waiting for work (they end by themselves when this process
+    does, or after HELPER_IDLE_S)."""
+    with _LOCK:
+        idle = list(_IDLE)
+        _IDLE.clear()
+    for helper in idle:
+        helper.kill()
 
 
 @contextlib.contextmanager
@@ -162,10 +196,12 @@ def helpers_ahead(items):
     """Starts the helper processes of a spread() of `items` items to come in this block, so
     that they import jaxgrasp (about 1.5 s) while the block does something else first (Algorithm
     1 before Algorithm 2); those no spread() has taken are killed when the block ends."""
-    if WORKERS == 1 or items < HELPERS_FROM:
+    with _LOCK:
+        waiting = sum(helper.reusable() for helper in _IDLE)
+    if WORKERS == 1 or items < HELPERS_FROM or waiting >= WORKERS - 1:
         yield
         return
-    started = [_Helper().launch() for _ in range(WORKERS - 1)]
+    started = [_Helper().launch() for _ in range(WORKERS - 1 - waiting)]
     with _LOCK:
         _AHEAD.extend(started)
     try:
@@ -183,7 +219,7 @@ class _Helper:
     works, False once it is no longer wanted."""
 
     def __init__(self):
-        self.ready, self.process = None, None
+        self.ready, self.process, self.cache = None, None, None
 
     def launch(self):
         """Starts the process, which imports jaxgrasp at once, and returns self."""
@@ -192,7 +228,7 @@ class _Helper:
         # process, which kills it
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
         self.process = subprocess.Popen(
-            [sys.executable, "-P", "-m", "jaxgrasp._src.helper"],
+            [sys.executable, "-P", "-m", "jaxgrasp._src.helper", str(HELPER_IDLE_S)],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             env=env,
@@ -204,16 +240,34 @@ class _Helper:
         """Hands the process fn and shared, and waits until it is ready."""
         if self.process is None:
             self.launch()
-        message = (fn, shared, compilation.persistent_folder())
-        pickle.dump(message, self.process.stdin, protocol=pickle.HIGHEST_PROTOCOL)
-        self.process.stdin.flush()
+        self.cache = compilation.persistent_folder()
+        self._send(("work", fn, shared, self.cache))
         if pickle.load(self.process.stdout)[0] != "ready":
             raise RuntimeError("the helper did not start")
 
     def call(self, item):
-        pickle.dump(item, self.process.stdin, protocol=pickle.HIGHEST_PROTOCOL)
-        self.process.stdin.flush()
+        self._send(("item", item))
         return pickle.load(self.process.stdout)
+
+    def rest(self):
+        """Tells the helper to drop the run's arrays and wait; False if it has gone."""
+        try:
+            self._send(("rest",))
+        except OSError:
+            return False
+        return self.alive()
+
+    def alive(self):
+        return self.process is not None and self.process.poll() is None
+
+    def reusable(self):
+        """Alive, and with the persistent cache this process has now (a helper keeps the one it
+        was first given)."""
+        return self.alive() and self.cache == compilation.persistent_folder()
+
+    def _send(self, message):
+        pickle.dump(message, self.process.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+        self.process.stdin.flush()
 
     def kill(self):
         if self.process is not None and self.process.poll() is None:

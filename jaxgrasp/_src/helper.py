@@ -1,12 +1,13 @@
 """A helper process of batching.spread: runs fn(shared, item) on the items its parent sends.
 
-    python -m jaxgrasp._src.helper
+    python -m jaxgrasp._src.helper IDLE_SECONDS
 
 Started by the parent with pipes on stdin and stdout, in a session of its own (a Ctrl-C at the
-terminal reaches the parent, which kills it). Messages are pickles: first (fn, shared, cache),
-fn a module-level function and cache the parent's persistent cache folder (or None); then one
-item at a time, each answered by ("ok", result) or ("error", message). It says ("ready", None)
-once it can work, and stops at the end of its input.
+terminal reaches the parent, which kills it). Messages are pickles: ("work", fn, shared, cache),
+fn a module-level function and cache the parent's persistent cache folder (or None), answered
+by ("ready", None); then ("item", x), answered by ("ok", fn(shared, x)) or ("error", message);
+("rest",) drops fn and shared until the next work. It stops at the end of its input (the parent
+has ended) or after IDLE_SECONDS at rest.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from __future__ import annotations
 import os
 import pickle
 import sys
+import threading
+import time
 
 
 def main() -> None:
@@ -21,6 +24,7 @@ def main() -> None:
     protocol_out = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)
     protocol_in = sys.stdin.buffer
+    idle_seconds = float(sys.argv[1]) if len(sys.argv) > 1 else float("inf")
     # At once, as the parent may start this ahead of its work: jaxgrasp, and the Qhull of the
     # hull path, the work helpers do (frictional Algorithm 2; importing scipy.spatial made the
     # first restart 0.3-0.5 s longer).
@@ -28,12 +32,7 @@ def main() -> None:
     import threadpoolctl
 
     import jaxgrasp  # noqa: F401
-
-    fn, shared, cache = pickle.load(protocol_in)  # imports fn's module
-    if cache is not None:  # the parent's persistent cache: its kernels load instead of compiling
-        from jaxgrasp._src.compilation import enable_persistent_cache
-
-        enable_persistent_cache(cache)
+    from jaxgrasp._src import compilation
 
     threadpoolctl.threadpool_limits(limits=1, user_api="blas")  # one core: the parent has the rest
 
@@ -41,16 +40,45 @@ def main() -> None:
         pickle.dump(message, protocol_out, protocol=pickle.HIGHEST_PROTOCOL)
         protocol_out.flush()
 
-    send(("ready", None))
+    resting_since = [time.monotonic()]  # None while there is work
+    _leave_when_idle(resting_since, idle_seconds)
+    fn = shared = None
     while True:
         try:
-            item = pickle.load(protocol_in)
+            message = pickle.load(protocol_in)  # work: imports fn's module
         except EOFError:
             return
-        try:
-            send(("ok", fn(shared, item)))
-        except Exception as error:  # the parent raises it
-            send(("error", f"{type(error).__name__}: {error}"))
+        if message[0] == "work":
+            _, fn, shared, cache = message
+            resting_since[0] = None
+            if cache is not None and compilation.persistent_folder() is None:
+                # the parent's kernels load, not compile (the parent gives a kept helper work
+                # only while its cache is the same)
+                compilation.enable_persistent_cache(cache)
+            send(("ready", None))
+        elif message[0] == "rest":
+            fn = shared = None
+            resting_since[0] = time.monotonic()
+        else:
+            try:
+                send(("ok", fn(shared, message[1])))
+            except Exception as error:  # the parent raises it
+                send(("error", f"{type(error).__name__}: {error}"))
+
+
+def _leave_when_idle(resting_since, idle_seconds):
+    """A thread that ends the process once it has rested idle_seconds."""
+
+    def watch():
+        while True:
+            since = resting_since[0]
+            left = idle_seconds if since is None else since + idle_seconds - time.monotonic()
+            if since is not None and left <= 0:
+                os._exit(0)
+            time.sleep(min(max(left, 0.05), 5.0))
+
+    if idle_seconds < float("inf"):
+        threading.Thread(target=watch, daemon=True).start()
 
 
 if __name__ == "__main__":
