@@ -330,7 +330,9 @@ def _support_bound(own, candidate_wrenches, facet_contacts, directions):
 
 
 @pytest.mark.parametrize("fingers,mu", [(4, 0.2), (3, 0.5)])
-def test_candidate_bounds_exact_above_threshold_and_never_below_quality(knight, fingers, mu):
+def test_candidate_bounds_exact_above_threshold_and_never_below_quality(
+    knight, fingers, mu, monkeypatch
+):
     model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
     table = object_wrenches(knight, model)
     grasps = jg.find_fc_grasps(knight, model, restarts=2, seed=3).grasps
@@ -363,6 +365,23 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(knight, 
                 assert np.all(full[left_out] <= threshold * (1 + 1e-12))
                 assert np.all(ceilings >= full[rows] - 1e-12)
                 np.testing.assert_allclose(exact(rows), full[rows], rtol=1e-12, atol=1e-15)
+                # Blocks as in_bound_order makes them exact (highest ceilings first), each over
+                # the directions its own ceilings need: the lower the block, the fewer.
+                by_ceiling = rows[np.argsort(-np.max(ceilings, axis=1), kind="stable")]
+                used = []
+                kernel = alg2_hull._kernel_bounds
+                with monkeypatch.context() as m:
+                    m.setattr(
+                        alg2_hull,
+                        "_kernel_bounds",
+                        lambda t, c, d, *a, **k: used.append(len(d)) or kernel(t, c, d, *a, **k),
+                    )
+                    for block in (by_ceiling[:16], by_ceiling[-16:], by_ceiling[::5]):
+                        np.testing.assert_allclose(
+                            exact(block), full[block], rtol=1e-12, atol=1e-15
+                        )
+                if fingers == 3 or threshold == quality:  # ceilings from the first passes
+                    assert used[1] < used[0] <= len(directions)
             # A valid bound: no candidate's quality is above it (the highest bounds, which the
             # optimiser tries, and some at random).
             flat = np.concatenate(

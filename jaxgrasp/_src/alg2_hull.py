@@ -264,7 +264,20 @@ def candidate_bounds(
         )
         bounds[rows] = over(deciding, tables.fast)(rows) + tables.margin
         rows = rows[np.max(bounds[rows], axis=1) > threshold]
-    return rows, bounds[rows], over(np.arange(len(directions)), tables.exact, BOUND_BLOCK)
+    lowest_rest = np.min(rest, axis=0)  # (U,)
+
+    def exact(block):
+        # A direction where every column's rest support exceeds every ceiling of the block
+        # (an exact bound is at most its ceiling, to BOUND_SLACK) is never where a bound of
+        # the block is reached, so the minimum over the others is the same number. Left: 57-59 %
+        # of four fingers' directions on the knight and the drill, 16 % of three fingers'.
+        top = np.max(bounds[block])
+        near = np.flatnonzero(lowest_rest <= top + BOUND_SLACK)
+        if not np.isfinite(top) or len(near) == 0:
+            near = np.arange(len(directions))
+        return over(near, tables.exact, BOUND_BLOCK)(block)
+
+    return rows, bounds[rows], exact
 
 
 def in_bound_order(rows, ceilings, exact, n_cols, floor, skip=None):
