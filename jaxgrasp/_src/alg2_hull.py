@@ -235,9 +235,9 @@ def candidate_bounds(
 
     Args:
       tables: DeviceTables of the (N, m, 6) wrenches; own: (n, m, 6) the grasp's wrenches;
-      candidates: (C,) point indices, candidate_wrenches (C, m, 6) theirs; facet_contacts:
-      (J,) positions in the grasp that may be replaced; directions: (U, 6) unit; threshold:
-      the quality a candidate must beat.
+      candidates: (C,) point indices, candidate_wrenches (C, m, 6) theirs (or a _Gathered);
+      facet_contacts: (J,) positions in the grasp that may be replaced; directions: (U, 6)
+      unit; threshold: the quality a candidate must beat.
     Returns:
       (rows, ceilings, exact): rows (P,) indices into candidates; ceilings (P, J) upper bounds
       on their exact bounds (inf where nothing was computed); exact(rows) -> (len(rows), J)
@@ -251,19 +251,22 @@ def candidate_bounds(
             table_j, candidates[rows], directions[near], rest[:, near], len(own), call
         )
 
-    bounds = np.full((len(candidates), len(facet_contacts)), np.inf)
     if len(own) == 3:  # the rests are two contacts, with support 0 along their ±u0
         # each replaceable contact's own nearest directions, so that every column is constrained
         few = np.unique(np.argsort(rest, axis=1, kind="stable")[:, :PREFILTER_DIRECTIONS])
-        support = _supports(candidate_wrenches, directions[few])  # (C, K)
+        support = _supports(candidate_wrenches[:], directions[few])  # (C, K)
         bounds = np.min(np.maximum(rest[None, :, few], support[:, None, :]), axis=-1)
-    rows = np.flatnonzero(np.max(bounds, axis=1) > threshold)
+        rows = np.flatnonzero(np.max(bounds, axis=1) > threshold)
+    else:  # no ceilings yet (inf): every candidate
+        bounds = np.full((len(candidates), len(facet_contacts)), np.inf)
+        rows = np.arange(len(candidates))
     if len(rows) > 2 * BOUND_BLOCK and len(directions) > 2 * BOUND_FIRST_PASS:
         deciding = _deciding_directions(
             candidate_wrenches, rows, directions, rest, BOUND_FIRST_PASS
         )
-        bounds[rows] = over(deciding, tables.fast)(rows) + tables.margin
-        rows = rows[np.max(bounds[rows], axis=1) > threshold]
+        fast = over(deciding, tables.fast)(rows) + tables.margin
+        bounds[rows] = fast
+        rows = rows[np.max(fast, axis=1) > threshold]
     lowest_rest = np.min(rest, axis=0)  # (U,)
 
     def exact(block):
@@ -413,6 +416,21 @@ def _uncut(order, n_cols, cuts, candidate_wrenches, limit, reaches):
             return
 
 
+class _Gathered:
+    """table[candidates], gathered only where it is indexed: with four fingers most
+    candidates' wrenches are never read, and the whole (C, m, 6) took 0.4 ms of an 18 ms
+    iteration on the YCB drill (8,000 candidates)."""
+
+    def __init__(self, table, candidates):
+        self.table, self.candidates = table, candidates
+
+    def __getitem__(self, index):
+        return self.table[self.candidates[index]]
+
+    def __len__(self):
+        return len(self.candidates)
+
+
 def hull_optimize(table, grasp, first, max_iter, tables=None):
     """One restart of Algorithm 2 with exact hulls.
 
@@ -442,7 +460,7 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
         if len(candidates) == 0:
             break
         directions = _directions(table, grasp, facet_contacts, current, rest_hulls)
-        own, candidate_wrenches = table[grasp], table[candidates]
+        own, candidate_wrenches = table[grasp], _Gathered(table, candidates)
         threshold = quality * (1 + IMPROVE_RTOL)
         rows, ceilings, exact = candidate_bounds(
             tables, own, candidates, candidate_wrenches, facet_contacts, directions, threshold
