@@ -337,6 +337,7 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(
     table = object_wrenches(knight, model)
     grasps = jg.find_fc_grasps(knight, model, restarts=2, seed=3).grasps
     rng = np.random.default_rng(1)
+    narrowed = 0
     with jax.enable_x64(True):
         tables = alg2_hull.device_tables(table)
         for grasp in grasps:
@@ -380,8 +381,9 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(
                         np.testing.assert_allclose(
                             exact(block), full[block], rtol=1e-12, atol=1e-15
                         )
-                if fingers == 3 or threshold == quality:  # ceilings from the first passes
+                if np.isfinite(ceilings).all():  # a first pass gave them (else: every one)
                     assert used[1] < used[0] <= len(directions)
+                    narrowed += 1
             # A valid bound: no candidate's quality is above it (the highest bounds, which the
             # optimiser tries, and some at random).
             flat = np.concatenate(
@@ -394,6 +396,7 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(
                 qualities.append(ref_quality(table[trial].reshape(-1, 6)))
                 assert qualities[-1] <= max(full[c, col], 0.0) * (1 + 1e-12)
             assert np.count_nonzero(qualities) >= 3
+    assert narrowed >= 2
 
 
 @pytest.mark.parametrize("edges", [4, 8])
