@@ -4,8 +4,8 @@ Frictionless: `alg2.swap_qualities` (every swap of a simplex at once) against a 
 swapped simplex, and `swap_blocks` (the blocks of points whose swaps need not be scored) against
 every swapped simplex's own inverse and against the kernel on every point. Frictional:
 `alg2_hull.candidate_bounds` against the support-function bound computed directly, and against
-Qhull (a bound must never be below the quality), and `alg2_hull.in_bound_order` against NumPy's
-stable argsort.
+Qhull (a bound must never be below the quality), `alg2_hull.in_bound_order` against NumPy's
+stable argsort, and Algorithm 2 with and without the cut directions carried between iterations.
 """
 
 import jax
@@ -537,6 +537,40 @@ def test_uncut_yields_what_checking_each_pair_in_turn_yields():
     want = walk(plain(cuts), cuts)
     assert fast == want
     assert 50 < len(want) < len(order) / 2  # many pairs ruled out, many not
+
+
+@pytest.mark.parametrize(
+    "fingers,mu,strategy", [(4, 0.2, "first"), (4, 0.2, "best"), (3, 0.5, "first")]
+)
+def test_carried_cuts_change_no_swap_and_spare_proofs(knight, fingers, mu, strategy, monkeypatch):
+    """The cut directions carried from one iteration to the next only skip candidates that
+    cannot improve: with and without them, frictional Algorithm 2 takes the same swaps (grasps,
+    histories, qualities bit for bit, "first" included, whose path follows the bound order).
+    And they do skip: fewer candidates need a polar walk or a hull."""
+    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
+    grasps = jg.find_fc_grasps(knight, model, restarts=6, seed=7).grasps
+    calls = []
+
+    def counted(fn):
+        def wrapper(*args):
+            calls.append(fn.__name__)
+            return fn(*args)
+
+        return wrapper
+
+    monkeypatch.setattr(alg2_hull, "short_direction", counted(alg2_hull.short_direction))
+    monkeypatch.setattr(alg2_hull, "quality_hull", counted(alg2_hull.quality_hull))
+    runs = {}
+    for carried in (0, 64):
+        monkeypatch.setattr(alg2_hull, "CARRIED_CUTS", carried)
+        calls.clear()
+        runs[carried] = jg.optimize(knight, model, grasps, strategy=strategy), len(calls)
+    (plain, plain_calls), (carried, carried_calls) = runs[0], runs[64]
+    assert plain.iterations.sum() >= 12
+    np.testing.assert_array_equal(carried.grasps, plain.grasps)
+    np.testing.assert_array_equal(carried.history, plain.history)
+    np.testing.assert_array_equal(carried.quality, plain.quality)
+    assert carried_calls < plain_calls
 
 
 @pytest.mark.parametrize("fingers,mu", [(4, 0.2), (3, 0.5)])
