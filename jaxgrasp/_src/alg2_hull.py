@@ -10,7 +10,8 @@ first rule out most candidates, and the full bound of the others is computed onl
 reaches them. Most candidates tried lose, and most of those are proved to lose without a hull,
 by a direction whose support is below the best quality (`polar_ascent`). The facets of each
 losing candidate near the origin, or that direction, tighten the bounds of the next ones
-(cutting planes); none of this changes a swap taken.
+(cutting planes), and the latest of them start the next iteration's; none of this changes a
+swap taken.
 
 Three fingers are special: the two contacts left when one is replaced span only a hyperplane H0
 of wrench space, where their support is 0 along both normals ±u0, so a candidate must straddle
@@ -471,7 +472,8 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
         cuts = _Cuts(own, facet_contacts)
         # The last iterations' cut directions start this one's cuts: the grasp differs by a
         # contact, and its candidates are often short along them too, so fewer need a walk or
-        # a hull (on the YCB drill, 11.5 walks and 2.5 hulls an iteration fell to 7 and 2).
+        # a hull (walks and hulls an iteration: the YCB drill 11.5 and 2.5 -> 7.8 and 2.1,
+        # three fingers on the knight 17.2 and 1.6 -> 13.7 and 1.5; CPU time -3 to -10 %).
         # Like every cut, they only skip candidates that cannot improve.
         if len(carried):
             cuts.add_direction(carried)
