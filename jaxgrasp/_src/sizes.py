@@ -65,8 +65,8 @@ PREFILTER_DIRECTIONS = 4
 # and the facets (nearest the origin) that each losing candidate's hull adds as directions.
 CUT_BLOCK = 128
 CUTS_PER_HULL = 16
-# ... and how many of the latest cut directions start the next iteration's cuts (32, 64 and 128
-# measured alike on the YCB drill; each costs its support in every cut bound).
+# ... and how many of the latest cut directions start the next iteration's cuts (16 to 128
+# measured alike, on the YCB drill and the knight; each costs its support in every cut bound).
 CARRIED_CUTS = 64
 
 # Seven-finger Algorithm 2 on large objects: points per block of `swap_blocks` (each block's box
