@@ -561,10 +561,10 @@ def test_carried_cuts_change_no_swap_and_spare_proofs(knight, fingers, mu, strat
     monkeypatch.setattr(alg2_hull, "short_direction", counted(alg2_hull.short_direction))
     monkeypatch.setattr(alg2_hull, "quality_hull", counted(alg2_hull.quality_hull))
     runs = {}
-    for carried in (0, 64):
-        monkeypatch.setattr(alg2_hull, "CARRIED_CUTS", carried)
+    for kept in (0, 64):
+        monkeypatch.setattr(alg2_hull, "CARRIED_CUTS", kept)
         calls.clear()
-        runs[carried] = jg.optimize(knight, model, grasps, strategy=strategy), len(calls)
+        runs[kept] = jg.optimize(knight, model, grasps, strategy=strategy), len(calls)
     (plain, plain_calls), (carried, carried_calls) = runs[0], runs[64]
     assert plain.iterations.sum() >= 12
     np.testing.assert_array_equal(carried.grasps, plain.grasps)

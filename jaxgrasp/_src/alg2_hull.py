@@ -256,7 +256,7 @@ def candidate_bounds(
     if len(own) == 3:  # the rests are two contacts, with support 0 along their ±u0
         # each replaceable contact's own nearest directions, so that every column is constrained
         few = np.unique(np.argsort(rest, axis=1, kind="stable")[:, :PREFILTER_DIRECTIONS])
-        support = _supports(candidate_wrenches[:], directions[few])  # (C, K)
+        support = _supports(candidate_wrenches[:], directions[few])  # (C, K): all gathered
         bounds = np.min(np.maximum(rest[None, :, few], support[:, None, :]), axis=-1)
         rows = np.flatnonzero(np.max(bounds, axis=1) > threshold)
     else:  # no ceilings yet (inf): every candidate
@@ -428,9 +428,6 @@ class _Gathered:
 
     def __getitem__(self, index):
         return self.table[self.candidates[index]]
-
-    def __len__(self):
-        return len(self.candidates)
 
 
 def hull_optimize(table, grasp, first, max_iter, tables=None):
