@@ -19,6 +19,7 @@ from jaxgrasp._src import alg2, alg2_hull, swap_blocks
 from jaxgrasp._src.contact import object_wrenches
 from jaxgrasp._src.hull import closest_facet, hull
 from jaxgrasp._src.quality import simplex_facets
+from jaxgrasp._src.sizes import DECIDING_SAMPLE
 from jaxgrasp._src.tolerances import CLASSIFY_TOL, IMPROVE_RTOL, TIE_RTOL
 
 
@@ -399,9 +400,50 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(
     assert narrowed >= 2
 
 
+@pytest.mark.parametrize("fingers,mu", [(4, 0.2), (3, 0.5)])
+def test_deciding_directions_are_where_the_samples_bounds_are_reached(knight, fingers, mu):
+    """The float32 kernel's argmins: for each sampled candidate and column, a direction where
+    max(rest_j(u), h_c(u)) is the minimum over all directions, to float32 rounding (a NumPy
+    float64 reference); the directions chosen are the most frequent of them, and no padded
+    copy of a direction or column is counted."""
+    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
+    with jax.enable_x64(True):
+        table = object_wrenches(knight, model)
+        tables = alg2_hull.device_tables(table)
+        grasp = jg.find_fc_grasps(knight, model, restarts=1, seed=5).grasps[0]
+        current = hull(table[grasp].reshape(-1, 6))
+        plane, facet_contacts = closest_facet(current, model.cone_edges)
+        candidates = np.flatnonzero(np.max(table @ plane[:6] + plane[6], axis=1) > CLASSIFY_TOL)
+        candidates = np.setdiff1d(candidates, grasp)
+        directions = alg2_hull._directions(table, grasp, facet_contacts, current)
+        assert len(directions) & (len(directions) - 1)  # not a power of two: padded
+        rest = alg2_hull._rest_support(table[grasp], directions, facet_contacts)
+        rows = np.arange(len(candidates))
+        count = 16
+        chosen = alg2_hull._deciding_directions(
+            tables, candidates, rows, directions, rest, fingers, count
+        )
+    pick = candidates[rows[np.linspace(0, len(rows) - 1, DECIDING_SAMPLE).astype(np.int64)]]
+    h_c = np.max(np.einsum("smk,uk->smu", table[pick], directions), axis=1)
+    values = np.maximum(rest[None], h_c[:, None])  # (S, J, U) in float64
+    ordered = np.sort(values, axis=-1)
+    tol = 1e-5 * np.max(np.abs(table))  # far above float32's rounding of a support
+    reached = values <= ordered[..., :1] + tol  # where the kernel's argmin may be
+    # decided: the float64 minimum, more than tol below every other direction's value
+    decided = (values == ordered[..., :1]) & (ordered[..., 1:2] - ordered[..., :1] > tol)
+    could, must = reached.sum(axis=(0, 1)), decided.sum(axis=(0, 1))
+    assert must.sum() > DECIDING_SAMPLE * len(facet_contacts) // 2  # most are decided
+    # The kernel's count of a direction is between must and could, and the chosen ones have
+    # the highest counts: as often reachable as any left out is decided.
+    assert len(chosen) == count and np.all(np.diff(chosen) > 0) and chosen.max() < len(directions)
+    left_out = np.setdiff1d(np.arange(len(directions)), chosen)
+    assert could[chosen].min() >= must[left_out].max()
+    assert must[chosen].sum() > must[left_out].sum()
+
+
 @pytest.mark.parametrize("edges", [4, 8])
 def test_edge_maxima_are_numpys_bit_for_bit(knight, edges):
-    # The NumPy supports of frictional Algorithm 2 (prefilter, deciding directions, cuts, Ω_C)
+    # The NumPy supports of frictional Algorithm 2 (prefilter, cuts, Ω_C)
     # must be the numbers np.max gives, or the ceilings would drift from the exact bounds.
     model = jg.ContactModel(4, mu=0.5, cone_edges=edges)
     with jax.enable_x64(True):

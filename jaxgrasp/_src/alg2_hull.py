@@ -174,6 +174,15 @@ def device_tables(table):
     )
 
 
+def _padded(directions, rest, fingers, dtype):
+    """(U, 6) directions repeated to a power of two U (at least 32), and (J, U) rest supports
+    repeated to (fingers, U), in dtype: repetition changes no min or max, and keeps the compiled
+    shapes few."""
+    u = bucket(max(len(directions), 32))
+    rest = np.resize(np.resize(rest.T, (u, len(rest))).T, (fingers, u))
+    return np.resize(directions, (u, 6)).astype(dtype), rest.astype(dtype)
+
+
 def _kernel_bounds(table_j, candidates, directions, rest, fingers, call=BOUND_CALL):
     """_bounds_kernel over any number of candidates and directions, (C, J) as NumPy float64,
     in the table's precision (directions and rest are cast to it).
@@ -184,9 +193,9 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers, call=BOUND_CA
     directions take blocks of up to BOUND_FIRST_BLOCK candidates: the first pass over 4,096
     candidates and 64 directions took 2.0 ms in blocks of 128, 1.1 ms in blocks of 1,024 (each
     step of the kernel's loop costs its own)."""
-    n_rest, u = len(rest), bucket(max(len(directions), 32))
-    padded = np.resize(directions, (u, 6)).astype(table_j.dtype)
-    rest = np.resize(np.resize(rest.T, (u, n_rest)).T, (fingers, u)).astype(table_j.dtype)
+    n_rest = len(rest)
+    padded, rest = _padded(directions, rest, fingers, table_j.dtype)
+    u = len(padded)
     call = min(call, max(BOUND_BLOCK, bucket(len(candidates))))
     block = min(call, BOUND_BLOCK if u > BOUND_FIRST_PASS else BOUND_FIRST_BLOCK)
     call = min(call, -(-len(candidates) // block) * block)  # 2,446 candidates: 3,072, not 4,096
@@ -199,20 +208,31 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers, call=BOUND_CA
     return np.concatenate([np.asarray(o) for o in out])[: len(candidates), :n_rest].astype(float)
 
 
-def _deciding_directions(candidate_wrenches, rows, directions, rest, count):
+@jax.jit
+def _deciding_kernel(table, pick, directions, rest):
+    """(S, J) for each sampled point and column, the direction that gives its bound: the argmin
+    over u of max(rest_j(u), h_c(u)), the first where several do (pick: (S,) point indices)."""
+    support = jnp.max(jnp.einsum("smk,uk->smu", table[pick], directions), axis=1)  # (S, U)
+    return jnp.argmin(jnp.maximum(rest[None, :, :], support[:, None, :]), axis=-1)
+
+
+def _deciding_directions(tables, candidates, rows, directions, rest, fingers, count):
     """The `count` directions that most often give the bound (are the argmin) for a sample of
-    DECIDING_SAMPLE of the candidates `rows`, evenly spread, in index order (only the sample's
-    wrenches are gathered: all of them took 0.5 ms of a W6 iteration).
+    DECIDING_SAMPLE of the candidates `rows`, evenly spread, in index order.
 
     Where the bound is decided varies little between candidates beyond one facet: on the YCB
     drill with four fingers, 64 directions so chosen leave a few hundred candidates whose
     bound over them reaches the exact top bound; the 256 of least rest support (the choice
-    before) left thousands.
+    before) left thousands. Counted in the float32 kernel: any subset of the directions gives
+    ceilings, so rounding may pick others but changes no result; in NumPy the sample's
+    supports took 2.4 ms of a 31 ms W2 iteration.
     """
-    pick = rows[np.linspace(0, len(rows) - 1, DECIDING_SAMPLE).astype(np.int64)]
-    support = _supports(candidate_wrenches[pick], directions)  # (S, U)
-    deciding = np.argmin(np.maximum(rest[None], support[:, None]), axis=-1)  # (S, J)
-    counts = np.bincount(deciding.ravel(), minlength=len(directions))
+    pick = candidates[rows[np.linspace(0, len(rows) - 1, DECIDING_SAMPLE).astype(np.int64)]]
+    # (direction k + U is direction k's copy; the repeated columns are left out of the count)
+    padded, rest_padded = _padded(directions, rest, fingers, np.float32)
+    deciding = compilation.run(_deciding_kernel, tables.fast, pick, padded, rest_padded)
+    deciding = np.asarray(deciding)[:, : len(rest)].ravel() % len(directions)
+    counts = np.bincount(deciding, minlength=len(directions))
     return np.sort(np.argsort(-counts, kind="stable")[:count])
 
 
@@ -264,7 +284,7 @@ def candidate_bounds(
         rows = np.arange(len(candidates))
     if len(rows) > 2 * BOUND_BLOCK and len(directions) > 2 * BOUND_FIRST_PASS:
         deciding = _deciding_directions(
-            candidate_wrenches, rows, directions, rest, BOUND_FIRST_PASS
+            tables, candidates, rows, directions, rest, len(own), BOUND_FIRST_PASS
         )
         fast = over(deciding, tables.fast)(rows) + tables.margin
         bounds[rows] = fast
