@@ -35,6 +35,7 @@ from jaxgrasp._src.polar_ascent import short_direction
 from jaxgrasp._src.sizes import (
     BOUND_BLOCK,
     BOUND_CALL,
+    BOUND_CHUNK,
     BOUND_FIRST_BLOCK,
     BOUND_FIRST_PASS,
     CARRIED_CUTS,
@@ -134,22 +135,32 @@ def _rest_support(own, directions, facet_contacts):
 
 
 @functools.partial(jax.jit, static_argnums=0)
-def _bounds_kernel(block, table, candidates, directions, rest):
+def _bounds_kernel(block, table, candidates, directions, rest, chunks):
     """Upper bounds on candidate qualities, min_u max(rest_j(u), h_c(u)).
 
     Args:
       block: candidates per step; table: (N, m, 6) wrenches; candidates: (C,) point indices, C
       a multiple of block; directions: (U, 6) unit directions; rest: (J, U) support of the
-      grasp without contact j.
+      grasp without contact j; chunks: the minimum is over the first chunks * BOUND_CHUNK
+      directions (U is padded to a power of two; its padding need not be computed).
     Returns:
-      (C, J) bounds. Blocks of candidates keep the (C, m, U) products out of memory (for
-      thousands of candidates and directions they would take a large share of memory); each
-      candidate's bounds do not depend on the block it is in.
+      (C, J) bounds. Blocks of candidates and chunks of directions keep the (C, m, U) products
+      out of memory and in cache: for 128 candidates and 935 directions (padded to 1,024) the
+      chunks took 2.0 ms against 3.0 for the whole product, for 540 directions 1.2 against 2.9
+      (the same numbers bit for bit); each candidate's bounds do not depend on its block.
     """
 
     def one(idx):
-        support = jnp.max(jnp.einsum("cmk,uk->cmu", table[idx], directions), axis=1)  # (B, U)
-        return jnp.min(jnp.maximum(rest[None, :, :], support[:, None, :]), axis=-1)  # (B, J)
+        wrenches = table[idx]  # (B, m, 6)
+
+        def chunk(i, low):
+            u = jax.lax.dynamic_slice_in_dim(directions, i * BOUND_CHUNK, BOUND_CHUNK)
+            r = jax.lax.dynamic_slice_in_dim(rest, i * BOUND_CHUNK, BOUND_CHUNK, axis=1)
+            support = jnp.max(jnp.einsum("cmk,uk->cmu", wrenches, u), axis=1)  # (B, K)
+            return jnp.minimum(low, jnp.min(jnp.maximum(r[None], support[:, None]), axis=-1))
+
+        start = jnp.full((block, rest.shape[0]), jnp.inf, table.dtype)
+        return jax.lax.fori_loop(0, chunks, chunk, start)  # (B, J)
 
     return jax.lax.map(one, candidates.reshape(-1, block)).reshape(-1, rest.shape[0])
 
@@ -175,10 +186,10 @@ def device_tables(table):
 
 
 def _padded(directions, rest, fingers, dtype):
-    """(U, 6) directions repeated to a power of two U (at least 32), and (J, U) rest supports
-    repeated to (fingers, U), in dtype: repetition changes no min or max, and keeps the compiled
-    shapes few."""
-    u = bucket(max(len(directions), 32))
+    """(U, 6) directions repeated to a power of two U (at least BOUND_CHUNK), and (J, U) rest
+    supports repeated to (fingers, U), in dtype: repetition changes no min or max, and keeps the
+    compiled shapes few."""
+    u = bucket(max(len(directions), BOUND_CHUNK))
     rest = np.resize(np.resize(rest.T, (u, len(rest))).T, (fingers, u))
     return np.resize(directions, (u, 6)).astype(dtype), rest.astype(dtype)
 
@@ -201,8 +212,9 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers, call=BOUND_CA
     call = min(call, -(-len(candidates) // block) * block)  # 2,446 candidates: 3,072, not 4,096
     calls = np.resize(candidates, -(-len(candidates) // call) * call).reshape(-1, call)
     # NumPy arguments: the executable takes them faster than jnp.asarray makes them (0.25 ms)
+    chunks = np.int32(-(-len(directions) // BOUND_CHUNK))
     out = [
-        compilation.run(_bounds_kernel, table_j, idx, padded, rest, static=(block,))
+        compilation.run(_bounds_kernel, table_j, idx, padded, rest, chunks, static=(block,))
         for idx in calls
     ]
     return np.concatenate([np.asarray(o) for o in out])[: len(candidates), :n_rest].astype(float)

@@ -55,6 +55,9 @@ MASK_BUDGET = 1 << 26
 # replaceable contact, the directions of the NumPy prefilter before it (three fingers: the rests'
 # ±u0 among them, which most candidates do not straddle).
 BOUND_BLOCK = 128
+# ... and the directions per step of its loop over them: only the steps that hold directions run,
+# not the padding to a power of two (128 candidates: 32, 64 and 128 directions a step alike).
+BOUND_CHUNK = 64
 BOUND_FIRST_BLOCK = 1024
 BOUND_CALL = 4096
 BOUND_FIRST_PASS = 64
