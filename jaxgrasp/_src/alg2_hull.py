@@ -221,11 +221,29 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers, call=BOUND_CA
 
 
 @jax.jit
-def _deciding_kernel(table, pick, directions, rest):
+def _deciding_kernel(table, pick, directions, rest, chunks):
     """(S, J) for each sampled point and column, the direction that gives its bound: the argmin
-    over u of max(rest_j(u), h_c(u)), the first where several do (pick: (S,) point indices)."""
-    support = jnp.max(jnp.einsum("smk,uk->smu", table[pick], directions), axis=1)  # (S, U)
-    return jnp.argmin(jnp.maximum(rest[None, :, :], support[:, None, :]), axis=-1)
+    over u of max(rest_j(u), h_c(u)), the first where several do (pick: (S,) point indices),
+    over the first chunks * BOUND_CHUNK directions, a chunk at a time as in _bounds_kernel."""
+    wrenches = table[pick]  # (S, m, 6)
+
+    def chunk(i, carry):
+        low, arg = carry
+        u = jax.lax.dynamic_slice_in_dim(directions, i * BOUND_CHUNK, BOUND_CHUNK)
+        r = jax.lax.dynamic_slice_in_dim(rest, i * BOUND_CHUNK, BOUND_CHUNK, axis=1)
+        support = jnp.max(jnp.einsum("smk,uk->smu", wrenches, u), axis=1)  # (S, K)
+        values = jnp.maximum(r[None], support[:, None])  # (S, J, K)
+        least = jnp.min(values, axis=-1)
+        # the first direction of the chunk that reaches it, as two plain reductions (XLA's
+        # argmin, a reduction of pairs, took most of the kernel's time)
+        index = jnp.arange(BOUND_CHUNK, dtype=jnp.int32)
+        here = jnp.min(jnp.where(values == least[..., None], index, BOUND_CHUNK), axis=-1)
+        lower = least < low  # strictly: an earlier chunk keeps a tie
+        return jnp.where(lower, least, low), jnp.where(lower, here + i * BOUND_CHUNK, arg)
+
+    shape = (len(pick), rest.shape[0])
+    start = jnp.full(shape, jnp.inf, table.dtype), jnp.zeros(shape, jnp.int32)
+    return jax.lax.fori_loop(0, chunks, chunk, start)[1]
 
 
 def _deciding_directions(tables, candidates, rows, directions, rest, fingers, count):
@@ -240,9 +258,11 @@ def _deciding_directions(tables, candidates, rows, directions, rest, fingers, co
     supports took 2.4 ms of a 31 ms W2 iteration.
     """
     pick = candidates[rows[np.linspace(0, len(rows) - 1, DECIDING_SAMPLE).astype(np.int64)]]
-    # (direction k + U is direction k's copy; the repeated columns are left out of the count)
     padded, rest_padded = _padded(directions, rest, fingers, np.float32)
-    deciding = compilation.run(_deciding_kernel, tables.fast, pick, padded, rest_padded)
+    chunks = np.int32(-(-len(directions) // BOUND_CHUNK))
+    deciding = compilation.run(_deciding_kernel, tables.fast, pick, padded, rest_padded, chunks)
+    # (a direction's copies in the last chunk's padding come after it; the padded columns are
+    # left out of the count)
     deciding = np.asarray(deciding)[:, : len(rest)].ravel() % len(directions)
     counts = np.bincount(deciding, minlength=len(directions))
     return np.sort(np.argsort(-counts, kind="stable")[:count])
