@@ -36,7 +36,7 @@ from jaxgrasp._src.sizes import (
     BOUND_BLOCK,
     BOUND_CALL,
     BOUND_CHUNK,
-    BOUND_FIRST_BLOCK,
+    BOUND_FIRST_CALL,
     BOUND_FIRST_PASS,
     CARRIED_CUTS,
     CUT_BLOCK,
@@ -200,16 +200,15 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers, call=BOUND_CA
 
     Padding by repetition changes no min or max, and keeps the compiled shapes few: U to a
     power of two, J to the number of fingers, the candidates to a power of two, or a multiple
-    of the block, up to `call` per call (each call costs about 0.15 ms besides its work). Few
-    directions take blocks of up to BOUND_FIRST_BLOCK candidates: the first pass over 4,096
-    candidates and 64 directions took 2.0 ms in blocks of 128, 1.1 ms in blocks of 1,024 (each
-    step of the kernel's loop costs its own)."""
+    of BOUND_FIRST_CALL where the directions are few (the first pass: its calls, over
+    thousands of candidates, would otherwise take dozens of shapes), up to `call` per call
+    (each call costs about 0.15 ms besides its work)."""
     n_rest = len(rest)
     padded, rest = _padded(directions, rest, fingers, table_j.dtype)
-    u = len(padded)
     call = min(call, max(BOUND_BLOCK, bucket(len(candidates))))
-    block = min(call, BOUND_BLOCK if u > BOUND_FIRST_PASS else BOUND_FIRST_BLOCK)
-    call = min(call, -(-len(candidates) // block) * block)  # 2,446 candidates: 3,072, not 4,096
+    step = BOUND_BLOCK if len(padded) > BOUND_FIRST_PASS else BOUND_FIRST_CALL
+    call = min(call, -(-len(candidates) // step) * step)  # 2,446 candidates: 3,072, not 4,096
+    block = min(call, BOUND_BLOCK)
     calls = np.resize(candidates, -(-len(candidates) // call) * call).reshape(-1, call)
     # NumPy arguments: the executable takes them faster than jnp.asarray makes them (0.25 ms)
     chunks = np.int32(-(-len(directions) // BOUND_CHUNK))
