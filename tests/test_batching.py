@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import jaxgrasp as jg
-from jaxgrasp._src import batching, compilation
+from jaxgrasp._src import alg1, batching, compilation
 
 
 def slow_square(shared, x):
@@ -27,6 +27,16 @@ def where_kept(shared, x):
 
     time.sleep(shared)
     return os.getpid(), compilation.persistent_folder(), "scipy.spatial" in sys.modules
+
+
+def slowed_here_cone_restart(shared, key):
+    """Algorithm 1's restart, 50 ms slower in this process than in a helper."""
+    if os.getpid() == PARENT:
+        time.sleep(0.05)
+    return CONE_RESTART(shared, key)
+
+
+CONE_RESTART = alg1._cone_restart  # before any test patches it
 
 
 # The helpers import this module anew, with this process's environment: the pid stays ours.
@@ -84,6 +94,28 @@ def test_spread_runs_here_what_a_helper_fails(two_workers):
     assert [value for _, value in out] == [x * x for x in range(40)]
     assert {pid for pid, _ in out[20:]} == {os.getpid()}
     assert {pid for pid, _ in out[:20]} - {os.getpid()}
+
+
+def test_frictional_algorithm_1_on_helpers_is_the_threads_results(box, two_workers, monkeypatch):
+    """Algorithm 1's cone search on helper processes finds the same bases, completions and
+    grasps as the same restarts on threads of this process (each restart depends on its key
+    alone)."""
+    model = jg.ContactModel(4, mu=0.5, cone_edges=8)
+    monkeypatch.setattr(batching, "HELPERS_FROM", 10**9)
+    threads = jg.find_fc_grasps(box, model, restarts=64, seed=4)
+    monkeypatch.setattr(batching, "HELPERS_FROM", 1)
+    # a helper that has started and waits, and restarts slowed here, so that it takes some
+    batching.spread(slow_square, (0.1, None, 10**9), range(60))
+    assert batching._IDLE
+    monkeypatch.setattr(alg1, "_cone_restart", slowed_here_cone_restart)
+    calls, call = [], batching._Helper.call
+    monkeypatch.setattr(batching._Helper, "call", lambda self, x: calls.append(1) or call(self, x))
+    helpers = jg.find_fc_grasps(box, model, restarts=64, seed=4)
+    assert calls  # some restarts ran in a helper
+    assert threads.found.all()
+    for name in ("found", "grasps", "bases", "iterations", "status"):
+        assert np.array_equal(getattr(threads, name), getattr(helpers, name)), name
+    assert all(np.array_equal(a, b) for a, b in zip(threads.completions, helpers.completions))
 
 
 def test_frictional_restarts_on_helpers_are_the_threads_results(box, monkeypatch):

@@ -639,17 +639,33 @@ def _simplex_restarts(table, keys, max_iter):
 
 
 def _cone_restarts(obj, model, keys, size, mode, max_iter):
-    """Every other model: one host loop per restart (Qhull per iteration), on every core."""
-    surface = _surface(obj)
-
-    def one(key):
-        run = _cone_search(obj, model, surface, key, size, mode, max_iter)
-        progress.report(1)
-        return run
-
-    runs = batching.thread_map(one, keys)
+    """Every other model: one host loop per restart (Qhull per iteration), on every core
+    (helper processes for many restarts: the loops hold the GIL much of the time, and two
+    threads ran 100 restarts of the knight with four fingers only 1.45 times faster than one)."""
+    _SURFACE[:] = [obj, _surface(obj)]  # for this process; helpers make theirs
+    try:
+        runs = batching.spread(
+            _cone_restart,
+            (obj, model, size, mode, max_iter),
+            np.asarray(keys),
+            lambda: progress.report(1),
+        )
+    finally:
+        _SURFACE[:] = [None, None]
     base, c2, iterations, status = (np.array(x) for x in zip(*runs))
     return base, [np.flatnonzero(row) for row in c2], iterations, status
+
+
+_SURFACE = [None, None]  # (object, its _Surface) of the run in progress
+
+
+def _cone_restart(shared, key):
+    """One restart of the cone search; shared = (obj, model, size, mode, max_iter)."""
+    obj, model, size, mode, max_iter = shared
+    with jax.enable_x64(True):
+        if _SURFACE[0] is not obj:  # a helper process: its first restart makes it
+            _SURFACE[:] = [obj, _surface(obj)]
+        return _cone_search(obj, model, _SURFACE[1], key, size, mode, max_iter)
 
 
 def _assemble(base, completions, iterations, status, keys):
