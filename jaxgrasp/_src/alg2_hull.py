@@ -20,7 +20,6 @@ H0 to give force closure at all. Those two directions join the bound's.
 
 from __future__ import annotations
 
-import functools
 import heapq
 import itertools
 import typing
@@ -36,7 +35,7 @@ from jaxgrasp._src.sizes import (
     BOUND_BLOCK,
     BOUND_CALL,
     BOUND_CHUNK,
-    BOUND_FIRST_CALL,
+    BOUND_DIRECTIONS,
     BOUND_FIRST_PASS,
     CARRIED_CUTS,
     CUT_BLOCK,
@@ -134,24 +133,26 @@ def _rest_support(own, directions, facet_contacts):
     return np.where(top == np.asarray(facet_contacts)[:, None], second, largest)
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def _bounds_kernel(block, table, candidates, directions, rest, chunks):
+@jax.jit
+def _bounds_kernel(table, candidates, directions, rest, blocks, chunks):
     """Upper bounds on candidate qualities, min_u max(rest_j(u), h_c(u)).
 
     Args:
-      block: candidates per step; table: (N, m, 6) wrenches; candidates: (C,) point indices, C
-      a multiple of block; directions: (U, 6) unit directions; rest: (J, U) support of the
-      grasp without contact j; chunks: the minimum is over the first chunks * BOUND_CHUNK
-      directions (U is padded to a power of two; its padding need not be computed).
+      table: (N, m, 6) wrenches; candidates: (C,) point indices; directions: (U, 6) unit
+      directions; rest: (J, U) support of the grasp without contact j; blocks, chunks: the
+      bounds are those of the first blocks * BOUND_BLOCK candidates over the first chunks *
+      BOUND_CHUNK directions, a block and a chunk at a time (both loops run as far as their
+      count, so that one compiled shape serves every call: the arrays' padding is never
+      computed).
     Returns:
-      (C, J) bounds. Blocks of candidates and chunks of directions keep the (C, m, U) products
-      out of memory and in cache: for 128 candidates and 935 directions (padded to 1,024) the
-      chunks took 2.0 ms against 3.0 for the whole product, for 540 directions 1.2 against 2.9
+      (C, J) bounds (inf past the blocks). The blocks and chunks keep the (C, m, U) products
+      out of memory and each chunk's in cache: 128 candidates x 935 directions took 2.0 ms
+      against 3.0 for the whole product (padded to 1,024), x 540 directions 1.2 against 2.9
       (the same numbers bit for bit); each candidate's bounds do not depend on its block.
     """
 
-    def one(idx):
-        wrenches = table[idx]  # (B, m, 6)
+    def block(b, out):
+        wrenches = table[jax.lax.dynamic_slice_in_dim(candidates, b * BOUND_BLOCK, BOUND_BLOCK)]
 
         def chunk(i, low):
             u = jax.lax.dynamic_slice_in_dim(directions, i * BOUND_CHUNK, BOUND_CHUNK)
@@ -159,10 +160,12 @@ def _bounds_kernel(block, table, candidates, directions, rest, chunks):
             support = jnp.max(jnp.einsum("cmk,uk->cmu", wrenches, u), axis=1)  # (B, K)
             return jnp.minimum(low, jnp.min(jnp.maximum(r[None], support[:, None]), axis=-1))
 
-        start = jnp.full((block, rest.shape[0]), jnp.inf, table.dtype)
-        return jax.lax.fori_loop(0, chunks, chunk, start)  # (B, J)
+        start = jnp.full((BOUND_BLOCK, rest.shape[0]), jnp.inf, table.dtype)
+        low = jax.lax.fori_loop(0, chunks, chunk, start)  # (B, J)
+        return jax.lax.dynamic_update_slice_in_dim(out, low, b * BOUND_BLOCK, axis=0)
 
-    return jax.lax.map(one, candidates.reshape(-1, block)).reshape(-1, rest.shape[0])
+    out = jnp.full((len(candidates), rest.shape[0]), jnp.inf, table.dtype)
+    return jax.lax.fori_loop(0, blocks, block, out)
 
 
 class DeviceTables(typing.NamedTuple):
@@ -186,37 +189,33 @@ def device_tables(table):
 
 
 def _padded(directions, rest, fingers, dtype):
-    """(U, 6) directions repeated to a power of two U (at least BOUND_CHUNK), and (J, U) rest
-    supports repeated to (fingers, U), in dtype: repetition changes no min or max, and keeps the
-    compiled shapes few."""
-    u = bucket(max(len(directions), BOUND_CHUNK))
+    """(U, 6) directions repeated to BOUND_DIRECTIONS (more: the next power of two), and (J, U)
+    rest supports repeated to (fingers, U), in dtype, so that the kernels see one shape;
+    repetition changes no min or max, and the kernels never compute past the directions."""
+    u = max(BOUND_DIRECTIONS, bucket(len(directions)))
     rest = np.resize(np.resize(rest.T, (u, len(rest))).T, (fingers, u))
     return np.resize(directions, (u, 6)).astype(dtype), rest.astype(dtype)
 
 
-def _kernel_bounds(table_j, candidates, directions, rest, fingers, call=BOUND_CALL):
+def _kernel_bounds(table_j, candidates, directions, rest, fingers):
     """_bounds_kernel over any number of candidates and directions, (C, J) as NumPy float64,
-    in the table's precision (directions and rest are cast to it).
-
-    Padding by repetition changes no min or max, and keeps the compiled shapes few: U to a
-    power of two, J to the number of fingers, the candidates to a power of two, or a multiple
-    of BOUND_FIRST_CALL where the directions are few (the first pass: its calls, over
-    thousands of candidates, would otherwise take dozens of shapes), up to `call` per call
-    (each call costs about 0.15 ms besides its work)."""
-    n_rest = len(rest)
-    padded, rest = _padded(directions, rest, fingers, table_j.dtype)
-    call = min(call, max(BOUND_BLOCK, bucket(len(candidates))))
-    step = BOUND_BLOCK if len(padded) > BOUND_FIRST_PASS else BOUND_FIRST_CALL
-    call = min(call, -(-len(candidates) // step) * step)  # 2,446 candidates: 3,072, not 4,096
-    block = min(call, BOUND_BLOCK)
-    calls = np.resize(candidates, -(-len(candidates) // call) * call).reshape(-1, call)
-    # NumPy arguments: the executable takes them faster than jnp.asarray makes them (0.25 ms)
+    in the table's precision (directions and rest are cast to it): BOUND_CALL candidates a
+    call, or one block of BOUND_BLOCK (the exact blocks), padded by repetition, as are the
+    directions and J (to the number of fingers), so that the calls have two shapes (each call
+    costs about 0.15 ms besides its work, and padding a block to BOUND_CALL more: three fingers'
+    many exact blocks took 4.5 % longer so)."""
+    padded, rest_padded = _padded(directions, rest, fingers, table_j.dtype)
     chunks = np.int32(-(-len(directions) // BOUND_CHUNK))
-    out = [
-        compilation.run(_bounds_kernel, table_j, idx, padded, rest, chunks, static=(block,))
-        for idx in calls
-    ]
-    return np.concatenate([np.asarray(o) for o in out])[: len(candidates), :n_rest].astype(float)
+    call = BOUND_BLOCK if len(candidates) <= BOUND_BLOCK else BOUND_CALL  # an exact block: one
+    out = []
+    for start in range(0, len(candidates), call):
+        part = candidates[start : start + call]
+        blocks = np.int32(-(-len(part) // BOUND_BLOCK))
+        # NumPy arguments: the executable takes them faster than jnp.asarray makes them
+        args = (np.resize(part, call), padded, rest_padded, blocks, chunks)
+        out.append(compilation.run(_bounds_kernel, table_j, *args))
+    bounds = np.concatenate([np.asarray(o) for o in out])  # every call but the last is full
+    return bounds[: len(candidates), : len(rest)].astype(float)
 
 
 @jax.jit
@@ -299,9 +298,9 @@ def candidate_bounds(
     """
     rest = _rest_support(own, directions, facet_contacts)
 
-    def over(near, table_j, call=BOUND_CALL):
+    def over(near, table_j):
         return lambda rows: _kernel_bounds(
-            table_j, candidates[rows], directions[near], rest[:, near], len(own), call
+            table_j, candidates[rows], directions[near], rest[:, near], len(own)
         )
 
     if len(own) == 3:  # the rests are two contacts, with support 0 along their ±u0
@@ -331,7 +330,7 @@ def candidate_bounds(
         near = np.flatnonzero(lowest_rest <= top + BOUND_SLACK)
         if not np.isfinite(top) or len(near) == 0:
             near = np.arange(len(directions))
-        return over(near, tables.exact, BOUND_BLOCK)(block)
+        return over(near, tables.exact)(block)
 
     return rows, bounds[rows], exact
 
