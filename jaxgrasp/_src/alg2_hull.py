@@ -201,9 +201,9 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers):
     """_bounds_kernel over any number of candidates and directions, (C, J) as NumPy float64,
     in the table's precision (directions and rest are cast to it): BOUND_CALL candidates a
     call, or one block of BOUND_BLOCK (the exact blocks), padded by repetition, as are the
-    directions and J (to the number of fingers), so that the calls have two shapes (each call
-    costs about 0.15 ms besides its work, and padding a block to BOUND_CALL more: three fingers'
-    many exact blocks took 4.5 % longer so)."""
+    directions and J (to the number of fingers), so that the calls have two shapes. Each call
+    costs about 0.15 ms besides its work; padded to BOUND_CALL, the many exact blocks of three
+    fingers took 4.5 % longer."""
     padded, rest_padded = _padded(directions, rest, fingers, table_j.dtype)
     chunks = np.int32(-(-len(directions) // BOUND_CHUNK))
     call = BOUND_BLOCK if len(candidates) <= BOUND_BLOCK else BOUND_CALL  # an exact block: one
