@@ -416,7 +416,7 @@ def test_deciding_directions_are_where_the_samples_bounds_are_reached(knight, fi
         candidates = np.flatnonzero(np.max(table @ plane[:6] + plane[6], axis=1) > CLASSIFY_TOL)
         candidates = np.setdiff1d(candidates, grasp)
         directions = alg2_hull._directions(table, grasp, facet_contacts, current)
-        assert len(directions) & (len(directions) - 1)  # not a power of two: padded
+        assert len(directions) & (len(directions) - 1)  # padded: the copies must not count
         rest = alg2_hull._rest_support(table[grasp], directions, facet_contacts)
         rows = np.arange(len(candidates))
         count = 16

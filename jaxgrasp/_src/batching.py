@@ -87,13 +87,14 @@ def thread_map(fn, items):
 def spread(fn, shared, items, done=lambda: None):
     """[fn(shared, x) for x in items], on this thread and WORKERS - 1 helper processes.
 
-    For host loops that hold the GIL most of the time (frictional Algorithm 2: many small NumPy
-    calls, so that two threads ran W5 only 1.14 times faster than one). fn must be a module-level
-    function (a helper imports it) that enables x64 itself where it needs it; shared is pickled
-    once per helper. Each item goes to whichever is free, and a helper takes items only once it
-    has started, so a run that ends first is done here alone (the helpers still starting are
-    killed). Fewer than HELPERS_FROM items, or one worker: thread_map. An item a helper fails is
-    run here, so that its exception is raised as it is. done() is called as each item finishes.
+    For host loops that hold the GIL most of the time (frictional Algorithms 1 and 2: many small
+    NumPy calls, so that two threads ran W5's Algorithm 2 only 1.14 times faster than one). fn
+    must be a module-level function (a helper imports it) that enables x64 itself where it
+    needs it; shared is pickled once per helper. Each item goes to whichever is free, and a
+    helper takes items only once it has started, so a run that ends first is done here alone
+    (the helpers still starting are killed). Fewer than HELPERS_FROM items, or one worker:
+    thread_map. An item a helper fails is run here, so that its exception is raised as it is.
+    done() is called as each item finishes.
 
     The helpers that worked wait for the next spread() of this process (`_IDLE`), which then
     starts at full speed: a new helper spends 1.5-2 s importing jaxgrasp and Qhull and making
@@ -194,8 +195,9 @@ def stop_helpers():
 @contextlib.contextmanager
 def helpers_ahead(items):
     """Starts the helper processes of a spread() of `items` items to come in this block, so
-    that they import jaxgrasp (about 1.5 s) while the block does something else first (Algorithm
-    1 before Algorithm 2); those no spread() has taken are killed when the block ends."""
+    that they import jaxgrasp (about 1.5 s) while the block's work begins (frictional Algorithm
+    1 runs here alone until they are up, then with them); those no spread() has taken are killed
+    when the block ends."""
     with _LOCK:
         waiting = sum(helper.reusable() for helper in _IDLE)
     if WORKERS == 1 or items < HELPERS_FROM or waiting >= WORKERS - 1:

@@ -26,8 +26,8 @@ def main() -> None:
     protocol_in = sys.stdin.buffer
     idle_seconds = float(sys.argv[1]) if len(sys.argv) > 1 else float("inf")
     # At once, as the parent may start this ahead of its work: jaxgrasp, and the Qhull of the
-    # hull path, the work helpers do (frictional Algorithm 2; importing scipy.spatial made the
-    # first restart 0.3-0.5 s longer).
+    # hull path, the work helpers do (frictional Algorithms 1 and 2; importing scipy.spatial made
+    # the first restart 0.3-0.5 s longer).
     import scipy.spatial  # noqa: F401
     import threadpoolctl
 
