@@ -641,27 +641,59 @@ def test_quality_hull_is_the_merged_hulls_radius(knight, fingers, mu):
 def test_quality_hull_falls_back_when_a_facet_is_crossed(knight, monkeypatch):
     """An unmerged hull whose facet the points cross (here made so by hand) is not trusted: the
     merged hull decides."""
-    import scipy.spatial
-
     from jaxgrasp._src import hull as hull_module
 
     model = jg.ContactModel(4, mu=0.5, cone_edges=8)
     w = object_wrenches(knight, model)[jg.find_fc_grasps(knight, model, seed=1).grasps[0]]
     w = w.reshape(-1, 6)
-    real = scipy.spatial.ConvexHull
+    real = hull_module._unmerged
 
-    def crossed(points, qhull_options=None):
-        h = real(points, qhull_options=qhull_options)
-        if qhull_options == "Q0":
-            h.equations = h.equations.copy()
-            nearest = np.argmax(h.equations[:, -1])  # its nearest facet moves inward by 0.01:
-            h.equations[nearest, -1] += 0.01  # a smaller radius, if it were believed
-        return h
+    def crossed(points):
+        h = real(points)
+        equations = h.equations.copy()
+        nearest = np.argmax(equations[:, -1])  # its nearest facet moves inward by 0.01:
+        equations[nearest, -1] += 0.01  # a smaller radius, if it were believed
+        return hull_module.Facets(equations, h.simplices)
 
-    monkeypatch.setattr(scipy.spatial, "ConvexHull", crossed)  # hull.py imports it per call
+    monkeypatch.setattr(hull_module, "_unmerged", crossed)
     q = hull_module.ball_radius(hull_module.quality_hull(w))
     np.testing.assert_allclose(q, ref_quality(w), rtol=1e-9)
     assert q == hull_module.ball_radius(hull(w))
+
+
+def test_unmerged_hull_is_convexhulls_bit_for_bit(knight, monkeypatch):
+    """The unmerged Qhull run without SciPy's ConvexHull (which also computes volume and area)
+    gives ConvexHull's own facets, equations and simplices bit for bit, on wrench sets of three
+    and four contacts and random points; and where SciPy's private wrapper is not as expected,
+    ConvexHull itself is used."""
+    import scipy.spatial
+    import scipy.spatial._qhull
+
+    from jaxgrasp._src import hull as hull_module
+
+    model = jg.ContactModel(4, mu=0.5, cone_edges=8)
+    table = object_wrenches(knight, model)
+    sets = [table[g].reshape(-1, 6) for g in jg.find_fc_grasps(knight, model, seed=2).grasps]
+    sets += [s[8:] for s in sets]  # three contacts (24 wrenches)
+    sets.append(np.random.default_rng(0).normal(size=(40, 6)))
+    for points in sets:
+        want = scipy.spatial.ConvexHull(points, qhull_options="Q0")
+        got = hull_module._unmerged(points)
+        assert isinstance(got, hull_module.Facets)
+        assert np.array_equal(got.equations, want.equations)
+        assert np.array_equal(got.simplices, want.simplices)
+
+    def changed(*args, **kwargs):
+        raise TypeError("another signature")
+
+    monkeypatch.setattr(scipy.spatial._qhull, "_Qhull", changed)
+    got = hull_module._unmerged(sets[0])
+    assert isinstance(got, scipy.spatial.ConvexHull)
+    assert np.array_equal(
+        got.equations, scipy.spatial.ConvexHull(sets[0], qhull_options="Q0").equations
+    )
+    with pytest.raises(scipy.spatial.QhullError):  # what quality_hull catches, as before
+        hull_module._unmerged(np.zeros((3, 6)))
 
 
 def test_quality_hull_of_a_nearly_flat_set_is_none():

@@ -267,7 +267,7 @@ def _deciding_directions(tables, candidates, rows, directions, rest, fingers, co
 
 
 def candidate_bounds(
-    tables, own, candidates, candidate_wrenches, facet_contacts, directions, threshold
+    tables, own, candidates, candidate_wrenches, facet_contacts, directions, threshold, rest=None
 ):
     """The candidates that may beat `threshold`, upper bounds on their bounds, and the means
     to make those exact.
@@ -289,14 +289,16 @@ def candidate_bounds(
       tables: DeviceTables of the (N, m, 6) wrenches; own: (n, m, 6) the grasp's wrenches;
       candidates: (C,) point indices, candidate_wrenches (C, m, 6) theirs (or a _Gathered);
       facet_contacts: (J,) positions in the grasp that may be replaced; directions: (U, 6)
-      unit; threshold: the quality a candidate must beat.
+      unit; threshold: the quality a candidate must beat; rest: _rest_support(own,
+      directions, facet_contacts), when the caller holds it.
     Returns:
       (rows, ceilings, exact): rows (P,) indices into candidates; ceilings (P, J) upper bounds
       on their exact bounds (inf where nothing was computed); exact(rows) -> (len(rows), J)
       the exact bounds. Every candidate not in rows has every exact bound at or below
       threshold: it can never win.
     """
-    rest = _rest_support(own, directions, facet_contacts)
+    if rest is None:
+        rest = _rest_support(own, directions, facet_contacts)
 
     def over(near, table_j):
         return lambda rows: _kernel_bounds(
@@ -512,8 +514,9 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
         directions = _directions(table, grasp, facet_contacts, current, rest_hulls)
         own, candidate_wrenches = table[grasp], _Gathered(table, candidates)
         threshold = quality * (1 + IMPROVE_RTOL)
+        rest = _rest_support(own, directions, facet_contacts)
         rows, ceilings, exact = candidate_bounds(
-            tables, own, candidates, candidate_wrenches, facet_contacts, directions, threshold
+            tables, own, candidates, candidate_wrenches, facet_contacts, directions, threshold, rest
         )
         best_q, tied = threshold, []  # tied: (point, slot, q, grasp, hull) near best_q
         cuts = _Cuts(own, facet_contacts)
@@ -552,9 +555,16 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
             trial[facet_contacts[col]] = candidates[c]
             wrenches = table[trial].reshape(-1, 6)
             # Most candidates tried lose: a direction of support under best_q proves it without
-            # a hull, and cuts the candidates after it like a losing hull's facets.
+            # a hull, and cuts the candidates after it like a losing hull's facets. The trial's
+            # support on the directions held is max(rest_j(u), h_c(u)): the rest's is known, so
+            # only the candidate's m wrenches are multiplied (a quarter of the product with
+            # four fingers, which took a fifth of a walk's time).
             known = np.concatenate([directions, cuts.directions])
-            short = short_direction(wrenches, known, best_q * (1 - CUT_RTOL))
+            support = np.maximum(
+                np.concatenate([rest[col], cuts.rest[col]]),
+                _supports(candidate_wrenches[c : c + 1], known)[0],
+            )
+            short = short_direction(wrenches, known, best_q * (1 - CUT_RTOL), support)
             if short is not None:
                 cuts.add_direction(short)
                 continue

@@ -168,11 +168,13 @@ def x64(fn):
 
 
 def _key(jitted, static, args):
+    # dtypes as they are: str() of one took 9 us, most of a kernel call's key (63 us for six
+    # arguments against 5)
     leaves = jax.tree_util.tree_leaves(args)
     return (
         jitted,
         static,
-        tuple((getattr(a, "shape", ()), str(getattr(a, "dtype", type(a)))) for a in leaves),
+        tuple((getattr(a, "shape", ()), getattr(a, "dtype", type(a))) for a in leaves),
     )
 
 

@@ -6,6 +6,8 @@ distance from the origin to a facet is -d when the origin is inside.
 
 from __future__ import annotations
 
+import typing
+
 import numpy as np
 
 # (SciPy: imported in the functions that use it, as importing it takes 0.3-0.5 s of a command.)
@@ -43,6 +45,37 @@ def hull(points):
     return None
 
 
+class Facets(typing.NamedTuple):
+    """What is read of a hull here: (F, d + 1) facet equations and (F, d) simplices (point
+    indices), as ConvexHull names them."""
+
+    equations: np.ndarray
+    simplices: np.ndarray
+
+
+def _unmerged(points):
+    """Qhull of (k, d) points without pre-merging ("Q0"), as Facets.
+
+    SciPy's ConvexHull also computes the hull's volume and area, which nothing here reads:
+    0.30 of its 2.23 ms on 32 wrenches in 6-D, 0.16 of 1.03 on 24. So its Qhull wrapper is
+    called as ConvexHull calls it (the same run: the same facets, bit for bit), and
+    ConvexHull itself where that private class is not what this SciPy has."""
+    from scipy.spatial import ConvexHull
+
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    try:
+        from scipy.spatial._qhull import _Qhull
+
+        qhull = _Qhull(b"i", points, b"Q0", required_options=b"Qt")
+    except (ImportError, AttributeError, TypeError):
+        return ConvexHull(points, qhull_options="Q0")
+    try:
+        simplices, _, equations, _, _ = qhull.get_simplex_facet_array()
+    finally:
+        qhull.close()
+    return Facets(equations, simplices)
+
+
 def quality_hull(points):
     """The hull that grasp qualities come from: Qhull without pre-merging ("Q0", about 3.5x
     faster in 6-D than the default's exact merges), kept only when every facet is a supporting
@@ -50,11 +83,11 @@ def quality_hull(points):
     is at least the largest-ball radius away, and the facets close up around the points, so
     their nearest is the radius to rounding; otherwise (a precision error, or a facet the
     points cross) the merged hull decides. None when the points are not full-dimensional."""
-    from scipy.spatial import ConvexHull, QhullError
+    from scipy.spatial import QhullError
 
     points = np.asarray(points, dtype=np.float64)
     try:
-        h = ConvexHull(points, qhull_options="Q0")
+        h = _unmerged(points)
     except (QhullError, ValueError):  # flat input among others: hull() says None
         return hull(points)
     eq = h.equations
@@ -93,10 +126,10 @@ def estimate_hull(wrenches):
     Unchecked, so it only gives directions (any unit vector bounds a quality from above); the
     qualities come from quality_hull, which checks the same run.
     """
-    from scipy.spatial import ConvexHull, QhullError
+    from scipy.spatial import QhullError
 
     try:
-        return ConvexHull(np.asarray(wrenches, dtype=np.float64), qhull_options="Q0")
+        return _unmerged(wrenches)
     except (QhullError, ValueError):
         return None
 

@@ -38,19 +38,23 @@ VERTEX_BASES = 4
 ASCENT_STEPS = 12
 
 
-def short_direction(wrenches, directions, target):
+def short_direction(wrenches, directions, target, supports=None):
     """A unit direction u with h_W(u) <= target, or None when the ascent finds none.
 
     Args:
       wrenches: (k, 6) W; directions: (U, 6) unit directions, the walk starts at the one of
-        least support; target: the support to reach (positive).
+        least support; target: the support to reach (positive); supports: (U,) h_W on the
+        directions, when the caller has them cheaper than W @ directions.T (they only choose
+        the start: what is returned is checked against W itself).
 
     One start: in frictional Algorithm 2 (the knight with 3 and 4 fingers, the YCB drill with 4)
     it proved 82–94 % of the losing candidates that reach it, in 0.3–0.4 ms; two or three starts
     proved 88–97 %, but a winning candidate, which must fail every start before its hull is
     built, then cost 1.5–2 ms instead of 0.7–0.8, and the whole came out slower.
     """
-    start = directions[np.argmin(np.max(wrenches @ directions.T, axis=0))]
+    if supports is None:
+        supports = np.max(wrenches @ directions.T, axis=0)
+    start = directions[np.argmin(supports)]
     return _ascend(wrenches, start, target)
 
 
