@@ -107,7 +107,7 @@ SPREAD_FACETS = 8
 
 def bucket(n: int) -> int:
     """The next power of two >= n: batches of similar size share one compiled kernel."""
-    return 1 << max(0, int(np.ceil(np.log2(max(n, 1)))))
+    return 1 << (max(int(n), 1) - 1).bit_length()  # (np.log2 took 10-40 us a call)
 
 
 def pad_points(wrenches_t: np.ndarray) -> np.ndarray:
