@@ -441,6 +441,27 @@ def test_deciding_directions_are_where_the_samples_bounds_are_reached(knight, fi
     assert must[chosen].sum() > must[left_out].sum()
 
 
+def test_padding_repeats_as_np_resize_does():
+    """The kernels' arguments are padded by repetition: the directions to BOUND_DIRECTIONS (or
+    the next power of two), the rest supports' columns with them and their rows to the number
+    of fingers, exactly as np.resize repeats them; and bucket is the next power of two."""
+    from jaxgrasp._src.sizes import BOUND_DIRECTIONS, bucket
+
+    for n in [0, 1, 2, 3, 4, 5, 127, 128, 129, 2047, 2048, 2049, 70000]:
+        assert bucket(n) == 2 ** int(np.ceil(np.log2(max(n, 1))))
+    rng = np.random.default_rng(0)
+    for count, columns, fingers in [(1, 1, 3), (7, 2, 3), (500, 4, 4), (2048, 3, 4), (2049, 4, 4)]:
+        directions, rest = rng.normal(size=(count, 6)), rng.random((columns, count))
+        size = max(BOUND_DIRECTIONS, 2 ** int(np.ceil(np.log2(count))))
+        for dtype in (np.float64, np.float32):
+            padded, rest_padded = alg2_hull._padded(directions, rest, fingers, dtype)
+            want = np.resize(directions, (size, 6)).astype(dtype)
+            want_rest = np.resize(np.resize(rest.T, (size, columns)).T, (fingers, size))
+            assert padded.dtype == rest_padded.dtype == dtype
+            assert np.array_equal(padded, want)
+            assert np.array_equal(rest_padded, want_rest.astype(dtype))
+
+
 @pytest.mark.parametrize("edges", [4, 8])
 def test_edge_maxima_are_numpys_bit_for_bit(knight, edges):
     # The NumPy supports of frictional Algorithm 2 (prefilter, cuts, Ω_C)
