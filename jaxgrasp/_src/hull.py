@@ -91,7 +91,9 @@ def quality_hull(points):
     except (QhullError, ValueError):  # flat input among others: hull() says None
         return hull(points)
     eq = h.equations
-    if np.max(points @ eq[:, :-1].T + eq[:, -1]) > SUPPORT_TOL:
+    # (facets, points) as the facet-major product: a facet's normal is a strided row of eq, and
+    # points @ eq[:, :-1].T took 0.28 ms on 32 wrenches and 1,000 facets, this 0.12
+    if np.max(eq[:, :-1] @ points.T + eq[:, -1:]) > SUPPORT_TOL:
         return hull(points)
     # hull()'s rank test, only where it can matter: points that fail it lie within 2e-9 of a
     # hyperplane (their smallest singular value is under RANK_RTOL of the largest, itself under
