@@ -175,7 +175,8 @@ def closest_facet(h, edges: int):
     Qhull triangulates non-simplicial facets; every piece on the same hyperplane belongs to F_Q.
 
     Args:
-      h: the ConvexHull of a grasp's (n*m, 6) wrenches, rows ordered contact-major.
+      h: the hull (Facets or ConvexHull) of a grasp's (n*m, 6) wrenches, rows ordered
+        contact-major.
       edges: wrenches per contact (m).
     Returns:
       (equation (7,), contacts): F_Q's hyperplane and the sorted positions in the grasp of the

@@ -107,7 +107,7 @@ SPREAD_FACETS = 8
 
 def bucket(n: int) -> int:
     """The next power of two >= n: batches of similar size share one compiled kernel."""
-    return 1 << (max(int(n), 1) - 1).bit_length()  # (np.log2 took 10-40 us a call)
+    return 1 << (max(int(n), 1) - 1).bit_length()  # (by np.log2: 6 us a call, against 1.2)
 
 
 def pad_points(wrenches_t: np.ndarray) -> np.ndarray:
