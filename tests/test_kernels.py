@@ -19,7 +19,7 @@ from jaxgrasp._src import alg2, alg2_hull, swap_blocks
 from jaxgrasp._src.contact import object_wrenches
 from jaxgrasp._src.hull import closest_facet, hull
 from jaxgrasp._src.quality import simplex_facets
-from jaxgrasp._src.sizes import DECIDING_SAMPLE
+from jaxgrasp._src.sizes import BOUND_BLOCK, BOUND_CHUNK, DECIDING_SAMPLE
 from jaxgrasp._src.tolerances import CLASSIFY_TOL, IMPROVE_RTOL, TIE_RTOL
 
 
@@ -460,6 +460,55 @@ def test_padding_repeats_as_np_resize_does():
             assert padded.dtype == rest_padded.dtype == dtype
             assert np.array_equal(padded, want)
             assert np.array_equal(rest_padded, want_rest.astype(dtype))
+
+
+@pytest.mark.parametrize("fingers,mu", [(4, 0.2), (3, 0.5)])
+def test_bound_kernel_skips_no_chunk_that_holds_a_minimum(knight, fingers, mu):
+    """The bound kernel skips a chunk of directions where no bound of the block so far is above
+    the chunk's least rest support in its column. With the directions in ascending order of
+    their least rest support (as the exact blocks get them) it skips many; the bounds are the
+    minima over every direction all the same: those of the kernel on the directions in their
+    own and in reverse order, bit for bit, and NumPy's."""
+    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
+    with jax.enable_x64(True):
+        table = object_wrenches(knight, model)
+        tables = alg2_hull.device_tables(table)
+        grasp = jg.find_fc_grasps(knight, model, restarts=1, seed=7).grasps[0]
+        current = hull(table[grasp].reshape(-1, 6))
+        _, facet_contacts = closest_facet(current, model.cone_edges)
+        directions = alg2_hull._directions(table, grasp, facet_contacts, current)
+        rest = alg2_hull._rest_support(table[grasp], directions, facet_contacts)
+        candidates = np.random.default_rng(0).choice(knight.n_points, 300, replace=False)
+        order = np.argsort(np.min(rest, axis=0), kind="stable")
+        got = {}
+        for name, o in [
+            ("ascending", order),
+            ("given", np.arange(len(order))),
+            ("reverse", order[::-1]),
+        ]:
+            got[name] = alg2_hull._kernel_bounds(
+                tables.exact, candidates, directions[o], rest[:, o], fingers
+            )
+    want = _support_bound(table[grasp], table[candidates], facet_contacts, directions)
+    np.testing.assert_allclose(got["ascending"], want, rtol=1e-12, atol=1e-15)
+    assert np.array_equal(got["ascending"], got["given"])
+    assert np.array_equal(got["ascending"], got["reverse"])
+    # the rule, replayed in NumPy on the ascending order, skips chunks here
+    values = np.maximum(
+        rest[None, :, order], np.max(table[candidates] @ directions[order].T, 1)[:, None]
+    )
+    skipped = 0
+    for b in range(0, len(candidates), BOUND_BLOCK):
+        low = np.full((len(candidates[b : b + BOUND_BLOCK]), len(rest)), np.inf)
+        for i in range(0, len(order), BOUND_CHUNK):
+            if np.any(low > np.min(rest[:, order[i : i + BOUND_CHUNK]], axis=1)):
+                low = np.minimum(
+                    low, np.min(values[b : b + BOUND_BLOCK, :, i : i + BOUND_CHUNK], -1)
+                )
+            else:
+                skipped += 1
+        assert np.array_equal(low, np.min(values[b : b + BOUND_BLOCK], axis=-1))
+    assert skipped > 0
 
 
 @pytest.mark.parametrize("edges", [4, 8])

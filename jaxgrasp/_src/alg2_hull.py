@@ -134,33 +134,44 @@ def _rest_support(own, directions, facet_contacts):
 
 
 @jax.jit
-def _bounds_kernel(table, candidates, directions, rest, blocks, chunks):
+def _bounds_kernel(table, candidates, directions, rest, blocks, count):
     """Upper bounds on candidate qualities, min_u max(rest_j(u), h_c(u)).
 
     Args:
       table: (N, m, 6) wrenches; candidates: (C,) point indices; directions: (U, 6) unit
-      directions; rest: (J, U) support of the grasp without contact j; blocks, chunks: the
-      bounds are those of the first blocks * BOUND_BLOCK candidates over the first chunks *
-      BOUND_CHUNK directions, a block and a chunk at a time (both loops run as far as their
-      count, so that one compiled shape serves every call: the arrays' padding is never
-      computed).
+      directions, the first `count` of them real; rest: (J, U) support of the grasp without
+      contact j; blocks: the bounds are those of the first blocks * BOUND_BLOCK candidates.
+      A block at a time, and BOUND_CHUNK directions at a time (both loops run as far as the
+      counts, so that one compiled shape serves every call: the padding is never computed).
     Returns:
-      (C, J) bounds (inf past the blocks). The blocks and chunks keep the (C, m, U) products
-      out of memory and each chunk's in cache: 128 candidates x 935 directions took 2.0 ms
-      against 3.0 for the whole product (padded to 1,024), x 540 directions 1.2 against 2.9
-      (the same numbers bit for bit); each candidate's bounds do not depend on its block.
+      (C, J) bounds (inf past the blocks). A block skips a chunk where every bound so far is at
+      or below the chunk's least rest support in its column: max(rest_j(u), h_c(u)) cannot
+      lower it there, so the minimum is the same number. Directions in ascending order of their
+      rest support skip most of the last chunks: an exact block of four fingers took 1.60
+      against 1.89 ms on the knight, 1.75 against 2.02 on the YCB drill. The blocks and chunks
+      keep the (C, m, U) products out of memory and each chunk's in cache: 128 candidates x 935
+      directions took 2.0 ms against 3.0 for the whole product (padded to 1,024), x 540
+      directions 1.2 against 2.9; each candidate's bounds do not depend on its block.
     """
+    real = jnp.arange(directions.shape[0]) < count
+    # (J, U / BOUND_CHUNK) each chunk's least rest support per column, over its real directions
+    reachable = jnp.where(real, rest, jnp.inf).reshape(len(rest), -1, BOUND_CHUNK).min(-1)
 
     def block(b, out):
         wrenches = table[jax.lax.dynamic_slice_in_dim(candidates, b * BOUND_BLOCK, BOUND_BLOCK)]
 
         def chunk(i, low):
-            u = jax.lax.dynamic_slice_in_dim(directions, i * BOUND_CHUNK, BOUND_CHUNK)
-            r = jax.lax.dynamic_slice_in_dim(rest, i * BOUND_CHUNK, BOUND_CHUNK, axis=1)
-            support = jnp.max(jnp.einsum("cmk,uk->cmu", wrenches, u), axis=1)  # (B, K)
-            return jnp.minimum(low, jnp.min(jnp.maximum(r[None], support[:, None]), axis=-1))
+            def lower(low):
+                u = jax.lax.dynamic_slice_in_dim(directions, i * BOUND_CHUNK, BOUND_CHUNK)
+                r = jax.lax.dynamic_slice_in_dim(rest, i * BOUND_CHUNK, BOUND_CHUNK, axis=1)
+                support = jnp.max(jnp.einsum("cmk,uk->cmu", wrenches, u), axis=1)  # (B, K)
+                return jnp.minimum(low, jnp.min(jnp.maximum(r[None], support[:, None]), axis=-1))
+
+            least = jax.lax.dynamic_index_in_dim(reachable, i, axis=1, keepdims=False)  # (J,)
+            return jax.lax.cond(jnp.any(low > least[None]), lower, lambda low: low, low)
 
         start = jnp.full((BOUND_BLOCK, rest.shape[0]), jnp.inf, table.dtype)
+        chunks = (count + BOUND_CHUNK - 1) // BOUND_CHUNK
         low = jax.lax.fori_loop(0, chunks, chunk, start)  # (B, J)
         return jax.lax.dynamic_update_slice_in_dim(out, low, b * BOUND_BLOCK, axis=0)
 
@@ -214,14 +225,14 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers):
     costs about 0.15 ms besides its work; padded to BOUND_CALL, the many exact blocks of three
     fingers took 4.5 % longer."""
     padded, rest_padded = _padded(directions, rest, fingers, table_j.dtype)
-    chunks = np.int32(-(-len(directions) // BOUND_CHUNK))
+    count = np.int32(len(directions))
     call = BOUND_BLOCK if len(candidates) <= BOUND_BLOCK else BOUND_CALL  # an exact block: one
     out = []
     for start in range(0, len(candidates), call):
         part = candidates[start : start + call]
         blocks = np.int32(-(-len(part) // BOUND_BLOCK))
         # NumPy arguments: the executable takes them faster than jnp.asarray makes them
-        args = (np.resize(part, call), padded, rest_padded, blocks, chunks)
+        args = (np.resize(part, call), padded, rest_padded, blocks, count)
         out.append(compilation.run(_bounds_kernel, table_j, *args))
     bounds = np.concatenate([np.asarray(o) for o in out])  # every call but the last is full
     return bounds[: len(candidates), : len(rest)].astype(float)
@@ -331,16 +342,20 @@ def candidate_bounds(
         bounds[rows] = fast
         rows = rows[np.max(fast, axis=1) > threshold]
     lowest_rest = np.min(rest, axis=0)  # (U,)
+    order = np.argsort(lowest_rest, kind="stable")
+    ascending = lowest_rest[order]
 
     def exact(block):
         # A direction where every column's rest support exceeds every ceiling of the block
         # (an exact bound is at most its ceiling, to BOUND_SLACK) is never where a bound of
         # the block is reached, so the minimum over the others is the same number. Left: 57-59 %
-        # of four fingers' directions on the knight and the drill, 16 % of three fingers'.
+        # of four fingers' directions on the knight and the drill, 16 % of three fingers'. In
+        # ascending order of their least rest support, so that the kernel skips most of the
+        # last chunks (where no bound of the block can still be lowered).
         top = np.max(bounds[block])
-        near = np.flatnonzero(lowest_rest <= top + BOUND_SLACK)
+        near = order[: np.searchsorted(ascending, top + BOUND_SLACK, side="right")]
         if not np.isfinite(top) or len(near) == 0:
-            near = np.arange(len(directions))
+            near = order
         return over(near, tables.exact)(block)
 
     return rows, bounds[rows], exact
