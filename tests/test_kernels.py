@@ -420,8 +420,9 @@ def test_deciding_directions_are_where_the_samples_bounds_are_reached(knight, fi
         rest = alg2_hull._rest_support(table[grasp], directions, facet_contacts)
         rows = np.arange(len(candidates))
         count = 16
+        order = np.argsort(np.min(rest, axis=0), kind="stable")  # as candidate_bounds has it
         chosen = alg2_hull._deciding_directions(
-            tables, candidates, rows, directions, rest, fingers, count
+            tables, candidates, rows, directions, rest, fingers, count, order
         )
     pick = candidates[rows[np.linspace(0, len(rows) - 1, DECIDING_SAMPLE).astype(np.int64)]]
     h_c = np.max(np.einsum("smk,uk->smu", table[pick], directions), axis=1)

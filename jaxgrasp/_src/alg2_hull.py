@@ -133,6 +133,14 @@ def _rest_support(own, directions, facet_contacts):
     return np.where(top == np.asarray(facet_contacts)[:, None], second, largest)
 
 
+def _chunk_least_rest(rest, count):
+    """(J, U / BOUND_CHUNK) each chunk's least rest support per column, over the first `count`
+    directions (the real ones): a direction u of the chunk gives max(rest_j(u), h_c(u)) at
+    least that, so it cannot lower a bound already at or below it."""
+    real = jnp.arange(rest.shape[1]) < count
+    return jnp.where(real, rest, jnp.inf).reshape(len(rest), -1, BOUND_CHUNK).min(-1)
+
+
 @jax.jit
 def _bounds_kernel(table, candidates, directions, rest, blocks, count):
     """Upper bounds on candidate qualities, min_u max(rest_j(u), h_c(u)).
@@ -153,9 +161,7 @@ def _bounds_kernel(table, candidates, directions, rest, blocks, count):
       directions took 2.0 ms against 3.0 for the whole product (padded to 1,024), x 540
       directions 1.2 against 2.9; each candidate's bounds do not depend on its block.
     """
-    real = jnp.arange(directions.shape[0]) < count
-    # (J, U / BOUND_CHUNK) each chunk's least rest support per column, over its real directions
-    reachable = jnp.where(real, rest, jnp.inf).reshape(len(rest), -1, BOUND_CHUNK).min(-1)
+    reachable = _chunk_least_rest(rest, count)
 
     def block(b, out):
         wrenches = table[jax.lax.dynamic_slice_in_dim(candidates, b * BOUND_BLOCK, BOUND_BLOCK)]
@@ -239,49 +245,58 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers):
 
 
 @jax.jit
-def _deciding_kernel(table, pick, directions, rest, chunks):
+def _deciding_kernel(table, pick, directions, rest, count):
     """(S, J) for each sampled point and column, the direction that gives its bound: the argmin
     over u of max(rest_j(u), h_c(u)), the first where several do (pick: (S,) point indices),
-    over the first chunks * BOUND_CHUNK directions, a chunk at a time as in _bounds_kernel."""
+    over the first `count` directions, a chunk at a time as in _bounds_kernel, which skips the
+    chunks as it does (there the minimum cannot be reached strictly below, so an earlier
+    direction keeps it)."""
     wrenches = table[pick]  # (S, m, 6)
+    reachable = _chunk_least_rest(rest, count)
 
     def chunk(i, carry):
-        low, arg = carry
-        u = jax.lax.dynamic_slice_in_dim(directions, i * BOUND_CHUNK, BOUND_CHUNK)
-        r = jax.lax.dynamic_slice_in_dim(rest, i * BOUND_CHUNK, BOUND_CHUNK, axis=1)
-        support = jnp.max(jnp.einsum("smk,uk->smu", wrenches, u), axis=1)  # (S, K)
-        values = jnp.maximum(r[None], support[:, None])  # (S, J, K)
-        least = jnp.min(values, axis=-1)
-        # the first direction of the chunk that reaches it, as two plain reductions (XLA's
-        # argmin, a reduction of pairs, took most of the kernel's time)
-        index = jnp.arange(BOUND_CHUNK, dtype=jnp.int32)
-        here = jnp.min(jnp.where(values == least[..., None], index, BOUND_CHUNK), axis=-1)
-        lower = least < low  # strictly: an earlier chunk keeps a tie
-        return jnp.where(lower, least, low), jnp.where(lower, here + i * BOUND_CHUNK, arg)
+        def lower(carry):
+            low, arg = carry
+            u = jax.lax.dynamic_slice_in_dim(directions, i * BOUND_CHUNK, BOUND_CHUNK)
+            r = jax.lax.dynamic_slice_in_dim(rest, i * BOUND_CHUNK, BOUND_CHUNK, axis=1)
+            support = jnp.max(jnp.einsum("smk,uk->smu", wrenches, u), axis=1)  # (S, K)
+            values = jnp.maximum(r[None], support[:, None])  # (S, J, K)
+            least = jnp.min(values, axis=-1)
+            # the first direction of the chunk that reaches it, as two plain reductions (XLA's
+            # argmin, a reduction of pairs, took most of the kernel's time)
+            index = jnp.arange(BOUND_CHUNK, dtype=jnp.int32)
+            here = jnp.min(jnp.where(values == least[..., None], index, BOUND_CHUNK), axis=-1)
+            lower = least < low  # strictly: an earlier chunk keeps a tie
+            return jnp.where(lower, least, low), jnp.where(lower, here + i * BOUND_CHUNK, arg)
+
+        least = jax.lax.dynamic_index_in_dim(reachable, i, axis=1, keepdims=False)  # (J,)
+        return jax.lax.cond(jnp.any(carry[0] > least[None]), lower, lambda c: c, carry)
 
     shape = (len(pick), rest.shape[0])
     start = jnp.full(shape, jnp.inf, table.dtype), jnp.zeros(shape, jnp.int32)
+    chunks = (count + BOUND_CHUNK - 1) // BOUND_CHUNK
     return jax.lax.fori_loop(0, chunks, chunk, start)[1]
 
 
-def _deciding_directions(tables, candidates, rows, directions, rest, fingers, count):
+def _deciding_directions(tables, candidates, rows, directions, rest, fingers, count, order):
     """The `count` directions that most often give the bound (are the argmin) for a sample of
     DECIDING_SAMPLE of the candidates `rows`, evenly spread, in index order.
 
     Where the bound is decided varies little between candidates beyond one facet: on the YCB
     drill with four fingers, 64 directions so chosen leave a few hundred candidates whose
     bound over them reaches the exact top bound; the 256 of least rest support (the choice
-    before) left thousands. Counted in the float32 kernel: any subset of the directions gives
-    ceilings, so rounding may pick others but changes no result; in NumPy the sample's
-    supports took 2.4 ms of a 31 ms W2 iteration.
+    before) left thousands. Counted in the float32 kernel, over the directions in `order`
+    (ascending least rest support: the kernel skips most last chunks), ties in count to the
+    lower index: any subset of the directions gives ceilings, so rounding may pick others but
+    changes no result; in NumPy the sample's supports took 2.4 ms of a 31 ms W2 iteration.
     """
     pick = candidates[rows[np.linspace(0, len(rows) - 1, DECIDING_SAMPLE).astype(np.int64)]]
-    padded, rest_padded = _padded(directions, rest, fingers, np.float32)
-    chunks = np.int32(-(-len(directions) // BOUND_CHUNK))
-    deciding = compilation.run(_deciding_kernel, tables.fast, pick, padded, rest_padded, chunks)
+    padded, rest_padded = _padded(directions[order], rest[:, order], fingers, np.float32)
+    real = np.int32(len(directions))
+    deciding = compilation.run(_deciding_kernel, tables.fast, pick, padded, rest_padded, real)
     # (a direction's copies in the last chunk's padding come after it; the padded columns are
     # left out of the count)
-    deciding = np.asarray(deciding)[:, : len(rest)].ravel() % len(directions)
+    deciding = order[np.asarray(deciding)[:, : len(rest)].ravel() % len(directions)]
     counts = np.bincount(deciding, minlength=len(directions))
     return np.sort(np.argsort(-counts, kind="stable")[:count])
 
@@ -334,16 +349,16 @@ def candidate_bounds(
     else:  # no ceilings yet (inf): every candidate
         bounds = np.full((len(candidates), len(facet_contacts)), np.inf)
         rows = np.arange(len(candidates))
+    lowest_rest = np.min(rest, axis=0)  # (U,)
+    order = np.argsort(lowest_rest, kind="stable")
+    ascending = lowest_rest[order]
     if len(rows) > 2 * BOUND_BLOCK and len(directions) > 2 * BOUND_FIRST_PASS:
         deciding = _deciding_directions(
-            tables, candidates, rows, directions, rest, len(own), BOUND_FIRST_PASS
+            tables, candidates, rows, directions, rest, len(own), BOUND_FIRST_PASS, order
         )
         fast = over(deciding, tables.fast)(rows) + tables.margin
         bounds[rows] = fast
         rows = rows[np.max(fast, axis=1) > threshold]
-    lowest_rest = np.min(rest, axis=0)  # (U,)
-    order = np.argsort(lowest_rest, kind="stable")
-    ascending = lowest_rest[order]
 
     def exact(block):
         # A direction where every column's rest support exceeds every ceiling of the block
