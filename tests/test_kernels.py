@@ -400,24 +400,35 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(
     assert narrowed >= 2
 
 
+def _first_iteration(obj, fingers, mu, seed):
+    """What frictional Algorithm 2's first iteration from one initial grasp works with: the
+    wrench table, its DeviceTables, the grasp, F_Q's plane and contacts, the bound directions
+    and their rest supports."""
+    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
+    with jax.enable_x64(True):
+        table = object_wrenches(obj, model)
+        tables = alg2_hull.device_tables(table)
+        grasp = jg.find_fc_grasps(obj, model, restarts=1, seed=seed).grasps[0]
+        current = hull(table[grasp].reshape(-1, 6))
+        plane, facet_contacts = closest_facet(current, model.cone_edges)
+        directions = alg2_hull._directions(table, grasp, facet_contacts, current)
+        rest = alg2_hull._rest_support(table[grasp], directions, facet_contacts)
+    return table, tables, grasp, plane, facet_contacts, directions, rest
+
+
 @pytest.mark.parametrize("fingers,mu", [(4, 0.2), (3, 0.5)])
 def test_deciding_directions_are_where_the_samples_bounds_are_reached(knight, fingers, mu):
     """The float32 kernel's argmins: for each sampled candidate and column, a direction where
     max(rest_j(u), h_c(u)) is the minimum over all directions, to float32 rounding (a NumPy
     float64 reference); the directions chosen are the most frequent of them, and no padded
     copy of a direction or column is counted."""
-    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
+    table, tables, grasp, plane, facet_contacts, directions, rest = _first_iteration(
+        knight, fingers, mu, seed=5
+    )
     with jax.enable_x64(True):
-        table = object_wrenches(knight, model)
-        tables = alg2_hull.device_tables(table)
-        grasp = jg.find_fc_grasps(knight, model, restarts=1, seed=5).grasps[0]
-        current = hull(table[grasp].reshape(-1, 6))
-        plane, facet_contacts = closest_facet(current, model.cone_edges)
         candidates = np.flatnonzero(np.max(table @ plane[:6] + plane[6], axis=1) > CLASSIFY_TOL)
         candidates = np.setdiff1d(candidates, grasp)
-        directions = alg2_hull._directions(table, grasp, facet_contacts, current)
         assert len(directions) & (len(directions) - 1)  # padded: the copies must not count
-        rest = alg2_hull._rest_support(table[grasp], directions, facet_contacts)
         rows = np.arange(len(candidates))
         count = 16
         order = np.argsort(np.min(rest, axis=0), kind="stable")  # as candidate_bounds has it
@@ -470,15 +481,10 @@ def test_bound_kernel_skips_no_chunk_that_holds_a_minimum(knight, fingers, mu):
     their least rest support (as the exact blocks get them) it skips many; the bounds are the
     minima over every direction all the same: those of the kernel on the directions in their
     own and in reverse order, bit for bit, and NumPy's."""
-    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
+    table, tables, grasp, _, facet_contacts, directions, rest = _first_iteration(
+        knight, fingers, mu, seed=7
+    )
     with jax.enable_x64(True):
-        table = object_wrenches(knight, model)
-        tables = alg2_hull.device_tables(table)
-        grasp = jg.find_fc_grasps(knight, model, restarts=1, seed=7).grasps[0]
-        current = hull(table[grasp].reshape(-1, 6))
-        _, facet_contacts = closest_facet(current, model.cone_edges)
-        directions = alg2_hull._directions(table, grasp, facet_contacts, current)
-        rest = alg2_hull._rest_support(table[grasp], directions, facet_contacts)
         candidates = np.random.default_rng(0).choice(knight.n_points, 300, replace=False)
         order = np.argsort(np.min(rest, axis=0), kind="stable")
         got = {}
