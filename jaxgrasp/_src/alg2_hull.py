@@ -154,9 +154,10 @@ def _bounds_kernel(table, candidates, directions, rest, blocks, count):
     Returns:
       (C, J) bounds (inf past the blocks). A block skips a chunk where every bound so far is at
       or below the chunk's least rest support in its column: max(rest_j(u), h_c(u)) cannot
-      lower it there, so the minimum is the same number. Directions in ascending order of their
-      rest support skip most of the last chunks: an exact block of four fingers took 1.60
-      against 1.89 ms on the knight, 1.75 against 2.02 on the YCB drill. The blocks and chunks
+      lower it there, so the minimum is the same number. With the directions in ascending order
+      of their least rest support the chunks skipped are the last ones: 29 % of an exact block's
+      with four fingers on the knight (1.60 ms a block against 1.89), 25 % on the YCB drill (1.75
+      against 2.02), 4 % with three fingers (one or two chunks a block). The blocks and chunks
       keep the (C, m, U) products out of memory and each chunk's in cache: 128 candidates x 935
       directions took 2.0 ms against 3.0 for the whole product (padded to 1,024), x 540
       directions 1.2 against 2.9; each candidate's bounds do not depend on its block.
@@ -248,9 +249,9 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers):
 def _deciding_kernel(table, pick, directions, rest, count):
     """(S, J) for each sampled point and column, the direction that gives its bound: the argmin
     over u of max(rest_j(u), h_c(u)), the first where several do (pick: (S,) point indices),
-    over the first `count` directions, a chunk at a time as in _bounds_kernel, which skips the
-    chunks as it does (there the minimum cannot be reached strictly below, so an earlier
-    direction keeps it)."""
+    over the first `count` directions, a chunk at a time, skipping the chunks that cannot lower
+    a minimum as _bounds_kernel does (a tie there would not replace the earlier direction
+    either)."""
     wrenches = table[pick]  # (S, m, 6)
     reachable = _chunk_least_rest(rest, count)
 
@@ -286,9 +287,9 @@ def _deciding_directions(tables, candidates, rows, directions, rest, fingers, co
     drill with four fingers, 64 directions so chosen leave a few hundred candidates whose
     bound over them reaches the exact top bound; the 256 of least rest support (the choice
     before) left thousands. Counted in the float32 kernel, over the directions in `order`
-    (ascending least rest support: the kernel skips most last chunks), ties in count to the
-    lower index: any subset of the directions gives ceilings, so rounding may pick others but
-    changes no result; in NumPy the sample's supports took 2.4 ms of a 31 ms W2 iteration.
+    (ascending least rest support, for the kernel's skip), ties in count to the lower index:
+    any subset of the directions gives ceilings, so rounding may pick others but changes no
+    result; in NumPy the sample's supports took 2.4 ms of a 31 ms W2 iteration.
     """
     pick = candidates[rows[np.linspace(0, len(rows) - 1, DECIDING_SAMPLE).astype(np.int64)]]
     padded, rest_padded = _padded(directions[order], rest[:, order], fingers, np.float32)
@@ -365,8 +366,8 @@ def candidate_bounds(
         # (an exact bound is at most its ceiling, to BOUND_SLACK) is never where a bound of
         # the block is reached, so the minimum over the others is the same number. Left: 57-59 %
         # of four fingers' directions on the knight and the drill, 16 % of three fingers'. In
-        # ascending order of their least rest support, so that the kernel skips most of the
-        # last chunks (where no bound of the block can still be lowered).
+        # ascending order of their least rest support, so that the chunks the kernel skips
+        # (where no bound of the block can still be lowered) are the last ones.
         top = np.max(bounds[block])
         near = order[: np.searchsorted(ascending, top + BOUND_SLACK, side="right")]
         if not np.isfinite(top) or len(near) == 0:
