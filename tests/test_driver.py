@@ -159,10 +159,9 @@ def test_frictional_pruning_changes_no_path(request, name, fingers, mu, monkeypa
     the pruning leaves exact."""
     from jaxgrasp._src import alg2_hull, sizes
 
-    def sorted_up_front(rows, ceilings, exact, n_cols, floor, skip):
+    def sorted_up_front(rows, ceilings, exact, n_cols, floor):
         bounds = exact(rows).ravel()
         flat = (rows[:, None] * n_cols + np.arange(n_cols)).ravel()
-        assert not skip(rows).any()  # no cuts here
         for i in np.lexsort((flat, -bounds)):
             if bounds[i] > floor:
                 yield int(flat[i]), float(bounds[i])

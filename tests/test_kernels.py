@@ -556,8 +556,8 @@ def test_rest_support_is_the_maximum_over_the_other_contacts(fingers):
 @pytest.mark.parametrize("shape", [(7, 3), (400, 4), (3000, 2)])
 def test_in_bound_order_is_a_stable_argsort_made_lazily(shape):
     """The candidates come in the order of NumPy's stable argsort of their exact bounds (ties,
-    many here, in index order), those at or below the floor or skipped never, and a search that
-    stops early has made few rows exact."""
+    many here, in index order), those at or below the floor never, and a search that stops
+    early has made few rows exact."""
     rng = np.random.default_rng(shape[0])
     n_rows, n_cols = shape
     bounds = rng.integers(0, 50, shape).astype(float) / 7  # many exact ties
@@ -586,13 +586,6 @@ def test_in_bound_order_is_a_stable_argsort_made_lazily(shape):
     subset = rng.permutation(n_rows)[: max(1, n_rows // 2)]
     keep = np.isin(want // n_cols, subset) & (bounds.ravel()[want] > floor)
     np.testing.assert_array_equal([f for f, _ in order(subset, floor)], want[keep])
-    # entries skipped: the rest in the same order, and rows skipped whole never made exact
-    skipped = rng.random(shape) < 0.5
-    skipped[::3] = True
-    made.clear()
-    got = alg2_hull.in_bound_order(rows, ceilings, exact, n_cols, -np.inf, lambda r: skipped[r])
-    np.testing.assert_array_equal([f for f, _ in got], want[~skipped.ravel()[want]])
-    assert not set(made) & set(np.flatnonzero(skipped.all(axis=1)).tolist())
 
 
 def test_uncut_yields_what_checking_each_pair_in_turn_yields():

@@ -377,7 +377,7 @@ def candidate_bounds(
     return rows, bounds[rows], exact
 
 
-def in_bound_order(rows, ceilings, exact, n_cols, floor, skip=None):
+def in_bound_order(rows, ceilings, exact, n_cols, floor):
     """Yields (flat index, bound), flat = row * n_cols + j, in descending order of the exact
     bounds of `rows` above `floor` (ties in index order, as np.argsort(-bounds, kind="stable")),
     computing them only when their ceilings could reach the top.
@@ -386,8 +386,7 @@ def in_bound_order(rows, ceilings, exact, n_cols, floor, skip=None):
       rows: (P,) row indices; ceilings: (P, J) upper bounds on their exact bounds, to
         BOUND_SLACK (exact() comes from another compiled kernel than the ceilings, so they may
         differ in the last bit); exact(rows) -> (len(rows), J); floor: bounds at or below it
-        are never yielded; skip(rows) -> (len(rows), J) bool, or None: entries never to yield,
-        asked before their rows are made exact (a row skipped whole is never made exact).
+        are never yielded.
 
     Rows are made exact BOUND_BLOCK at a time in order of their highest ceiling, while that
     ceiling is within BOUND_SLACK of the highest exact bound not yet yielded: a row below it
@@ -406,14 +405,9 @@ def in_bound_order(rows, ceilings, exact, n_cols, floor, skip=None):
         ):
             block = pool[made : made + BOUND_BLOCK]
             made += len(block)
-            wanted = np.ones((len(block), n_cols), bool) if skip is None else ~skip(block)
-            some = wanted.any(axis=1)
-            block, wanted = block[some], wanted[some]
-            if len(block) == 0:
-                continue
             bounds = exact(block).ravel()
             flats = (block[:, None] * n_cols + np.arange(n_cols)).ravel()
-            keep = (bounds > floor) & wanted.ravel()
+            keep = bounds > floor
             bounds, flats = bounds[keep], flats[keep]
             if len(bounds):
                 by = np.lexsort((flats, -bounds))
@@ -567,16 +561,11 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
         # Like every cut, they only skip candidates that cannot improve.
         if len(carried):
             cuts.add_direction(carried)
-        # A swap the cuts rule out now stays ruled out (cuts only grow, best_q only rises), so
-        # its bound need not be made exact: the others keep their order.
-        order = in_bound_order(
-            rows,
-            ceilings,
-            exact,
-            len(facet_contacts),
-            threshold,
-            lambda rows: cuts.bounds(candidate_wrenches[rows]) <= best_q * (1 - CUT_RTOL),
-        )
+        # The swaps the cuts rule out are passed over as the search reaches them (_uncut), not
+        # taken out of each block before it is made exact: that emptied 1 of 424 blocks on the
+        # YCB drill, 9 of 407 with three fingers on the knight, and cost more than it saved
+        # (without it, 1-3 % less CPU time with four fingers, the same with three).
+        order = in_bound_order(rows, ceilings, exact, len(facet_contacts), threshold)
 
         def reaches(bound):  # whether a bound can still win, or tie; every bound is above
             # threshold, so a candidate that cannot improve never ties
