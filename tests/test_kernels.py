@@ -553,6 +553,36 @@ def test_rest_support_is_the_maximum_over_the_other_contacts(fingers):
             assert np.array_equal(alg2_hull._rest_support(own, u, facet_contacts), want)
 
 
+def test_first_of_each_row_is_np_uniques_first_occurrences(knight):
+    """The bound directions' repeats are dropped as np.unique of the rows as bytes drops them
+    (each distinct row's first occurrence, in index order): on the first iteration's own
+    directions with their repeats, on rows repeated many times over, and where two different
+    rows share the sort key (its fallback)."""
+
+    def want(rows):
+        as_bytes = np.ascontiguousarray(rows).view(np.dtype((np.void, 48))).ravel()
+        return np.sort(np.unique(as_bytes, return_index=True)[1])
+
+    table, _, grasp, _, facet_contacts, _, _ = _first_iteration(knight, 4, 0.2, seed=3)
+    current = hull(table[grasp].reshape(-1, 6))
+    normals = [current.equations[:, :6]]
+    for j in facet_contacts:
+        normals.append(hull(np.delete(table[grasp], j, axis=0).reshape(-1, 6)).equations[:, :6])
+    rows = np.round(np.concatenate(normals), 9) + 0.0
+    first = alg2_hull._first_of_each(rows)
+    assert len(first) < len(rows)  # the hulls share facets: there are repeats
+    np.testing.assert_array_equal(first, want(rows))
+    rng = np.random.default_rng(0)
+    many = rng.normal(size=(50, 6))[rng.integers(0, 50, 2000)]
+    np.testing.assert_array_equal(alg2_hull._first_of_each(many), want(many))
+    assert len(alg2_hull._first_of_each(many)) == len(np.unique(many, axis=0))
+    # sqrt(2) * 1.0 is the key of both: different rows, one key
+    shared = np.zeros((4, 6))
+    shared[0, 0] = shared[2, 0] = np.sqrt(2.0)
+    shared[1, 1] = shared[3, 1] = 1.0
+    np.testing.assert_array_equal(alg2_hull._first_of_each(shared), [0, 1])
+
+
 @pytest.mark.parametrize("shape", [(7, 3), (400, 4), (3000, 2)])
 def test_in_bound_order_is_a_stable_argsort_made_lazily(shape):
     """The candidates come in the order of NumPy's stable argsort of their exact bounds (ties,

@@ -91,11 +91,31 @@ def _directions(table, grasp, facet_contacts, current_hull, cache=None):
         cache.update(fresh)
     # The hull without contact j keeps every facet of the current hull that avoids j's wrenches,
     # and Qhull's triangulation repeats the normal of a non-simplicial facet: drop repeats.
-    # Rows compared as bytes (+ 0.0 makes -0.0 equal to 0.0): np.unique(axis=0) is 2.7x slower.
     normals = np.concatenate(normals)
-    rounded = np.ascontiguousarray(np.round(normals, 9) + 0.0)
-    _, first = np.unique(rounded.view(np.dtype((np.void, 48))).ravel(), return_index=True)
-    return normals[np.sort(first)]
+    return normals[_first_of_each(np.round(normals, 9) + 0.0)]  # (+ 0.0: -0.0 is 0.0)
+
+
+def _first_of_each(rows):
+    """The index of each distinct row's first occurrence in (K, 6) `rows`, ascending (rows equal
+    bit for bit are repeats): np.unique's return_index on the rows as bytes, sorted, in a third
+    of its time (0.17-0.2 against 0.59 ms for 1,500 rows). The rows are sorted by a key that
+    equal rows share, a sum of products written out (elementwise, so that each row's key is the
+    same number wherever it is; a BLAS product need not be); a key that two different rows
+    share, which this cannot rule out, is checked for, and np.unique decides then."""
+    key = rows[:, 0] * 1.0
+    for k, weight in enumerate((1.4142135623730951, 1.7320508075688772, 2.23606797749979), 1):
+        key = key + rows[:, k] * weight
+    key = key + rows[:, 4] * 2.6457513110645907 + rows[:, 5] * 3.3166247903554
+    by = np.argsort(key, kind="stable")  # stable: each run starts at its lowest index
+    key = key[by]
+    starts = np.concatenate([[True], key[1:] != key[:-1]])
+    first = by[starts]
+    bits = rows.view(np.int64)
+    if not np.array_equal(bits[by], bits[first][np.cumsum(starts) - 1]):  # a shared key
+        _, first = np.unique(
+            np.ascontiguousarray(rows).view(np.dtype((np.void, 48))).ravel(), return_index=True
+        )
+    return np.sort(first)
 
 
 def _edge_max(values):
