@@ -97,11 +97,12 @@ def _directions(table, grasp, facet_contacts, current_hull, cache=None):
 
 def _first_of_each(rows):
     """The index of each distinct row's first occurrence in (K, 6) `rows`, ascending (rows equal
-    bit for bit are repeats): np.unique's return_index on the rows as bytes, sorted, in a third
-    of its time (0.17-0.2 against 0.59 ms for 1,500 rows). The rows are sorted by a key that
-    equal rows share, a sum of products written out (elementwise, so that each row's key is the
-    same number wherever it is; a BLAS product need not be); a key that two different rows
-    share, which this cannot rule out, is checked for, and np.unique decides then."""
+    bit for bit are repeats): np.unique's return_index on the rows as bytes, sorted, in 0.6-0.7
+    of its time (0.58 against 0.95 ms for a knight iteration's 2,900 normals). The rows are
+    sorted by a key that equal rows share, a sum of products written out (elementwise, so that
+    each row's key is the same number wherever it is; a BLAS product need not be); a key that
+    two different rows share, which this cannot rule out, is checked for, and np.unique decides
+    then."""
     key = rows[:, 0] * 1.0
     for k, weight in enumerate((1.4142135623730951, 1.7320508075688772, 2.23606797749979), 1):
         key = key + rows[:, k] * weight
