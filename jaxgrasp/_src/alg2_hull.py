@@ -103,10 +103,10 @@ def _first_of_each(rows):
     each row's key is the same number wherever it is; a BLAS product need not be); a key that
     two different rows share, which this cannot rule out, is checked for, and np.unique decides
     then."""
-    key = rows[:, 0] * 1.0
-    for k, weight in enumerate((1.4142135623730951, 1.7320508075688772, 2.23606797749979), 1):
-        key = key + rows[:, k] * weight
-    key = key + rows[:, 4] * 2.6457513110645907 + rows[:, 5] * 3.3166247903554
+    weights = np.sqrt([1.0, 2.0, 3.0, 5.0, 7.0, 11.0])
+    key = rows[:, 0] * weights[0]
+    for k in range(1, 6):
+        key = key + rows[:, k] * weights[k]
     by = np.argsort(key, kind="stable")  # stable: each run starts at its lowest index
     key = key[by]
     starts = np.concatenate([[True], key[1:] != key[:-1]])
@@ -184,6 +184,7 @@ def _bounds_kernel(table, candidates, directions, rest, blocks, count):
       directions 1.2 against 2.9; each candidate's bounds do not depend on its block.
     """
     reachable = _chunk_least_rest(rest, count)
+    chunks = (count + BOUND_CHUNK - 1) // BOUND_CHUNK
 
     def block(b, out):
         wrenches = table[jax.lax.dynamic_slice_in_dim(candidates, b * BOUND_BLOCK, BOUND_BLOCK)]
@@ -199,7 +200,6 @@ def _bounds_kernel(table, candidates, directions, rest, blocks, count):
             return jax.lax.cond(jnp.any(low > least[None]), lower, lambda low: low, low)
 
         start = jnp.full((BOUND_BLOCK, rest.shape[0]), jnp.inf, table.dtype)
-        chunks = (count + BOUND_CHUNK - 1) // BOUND_CHUNK
         low = jax.lax.fori_loop(0, chunks, chunk, start)  # (B, J)
         return jax.lax.dynamic_update_slice_in_dim(out, low, b * BOUND_BLOCK, axis=0)
 
@@ -250,8 +250,9 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers):
     in the table's precision (directions and rest are cast to it): BOUND_CALL candidates a
     call, or one block of BOUND_BLOCK (the exact blocks), padded by repetition, as are the
     directions and J (to the number of fingers), so that the calls have two shapes. Each call
-    costs about 0.15 ms besides its work; padded to BOUND_CALL, the many exact blocks of three
-    fingers took 4.5 % longer."""
+    costs about 0.3 ms besides its work (session 21: 0.33 ms for one block and one chunk, a
+    trivial kernel 0.05); padded to BOUND_CALL, the many exact blocks of three fingers took
+    4.5 % longer."""
     padded, rest_padded = _padded(directions, rest, fingers, table_j.dtype)
     count = np.int32(len(directions))
     call = BOUND_BLOCK if len(candidates) <= BOUND_BLOCK else BOUND_CALL  # an exact block: one
