@@ -274,9 +274,14 @@ def _simplex_inputs(table, blocks):
 def prefetch(obj: GraspObject, model: ContactModel, strategy: str, max_iter: int) -> None:
     """Starts loading the kernels that optimize(obj, model, ..., strategy=strategy,
     max_iter=max_iter) will run, in the background (compilation.prefetch): seven frictionless
-    fingers only, whose Algorithm 2 and qualities are one kernel each. synthesize calls it
-    before Algorithm 1, beside which their loading (0.3-0.5 s from the persistent cache) runs."""
+    fingers' Algorithm 2 and qualities (one kernel each), or four frictional fingers' rest hulls
+    (polygon_facets; the bound kernels' shapes depend on the run). synthesize calls it before
+    Algorithm 1, beside which their loading (0.3-0.5 s from the persistent cache) runs."""
     if not model.simplex:
+        from jaxgrasp._src import alg2_hull, polygon_facets
+
+        if alg2_hull.enumerates_rest_hulls(model.fingers, model.wrenches_per_contact):
+            polygon_facets.prefetch(model.wrenches_per_contact)
         return
     table = object_wrenches(obj, model)
     inputs = _simplex_inputs(table, _swap_blocks(obj, table))

@@ -28,9 +28,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp._src import compilation
+from jaxgrasp._src import compilation, polygon_facets
 from jaxgrasp._src.hull import ball_radius, closest_facet, estimate_hull, quality_hull
 from jaxgrasp._src.polar_ascent import short_direction
+from jaxgrasp._src.polygon_facets import three_contact_facets
 from jaxgrasp._src.sizes import (
     BOUND_BLOCK,
     BOUND_CALL,
@@ -69,23 +70,34 @@ def _rest_directions(wrenches):
     return None
 
 
+def enumerates_rest_hulls(fingers, edges):
+    """Whether the hulls without each contact come from polygon_facets (three contacts left, and
+    up to its MAX_EDGES cone edges) rather than Qhull."""
+    return fingers == 4 and 3 <= edges <= polygon_facets.MAX_EDGES
+
+
 def _directions(table, grasp, facet_contacts, current_hull, cache=None):
     """Unit directions for the bound: the current hull's facet normals and those of the hull
     without each contact of F_Q (the facets a candidate must push out to win). Any unit vector
-    gives a valid bound, so the second kind come from the cheaper unmerged hulls.
+    gives a valid bound, so the second kind come from the cheaper unmerged hulls, and with four
+    fingers (three contacts left) from `polygon_facets`, without Qhull.
 
     cache: a dict kept across iterations. After replacing contact j, the hull without j is the
     one the last iteration built, so each is looked up by the contacts left, in order."""
-    normals, fresh = [current_hull.equations[:, :6]], {}
-    for j in facet_contacts:
-        key = tuple(np.delete(grasp, j))
-        if cache is not None and key in cache:
-            rest = cache[key]
-        else:
-            rest = _rest_directions(np.delete(table[grasp], j, axis=0).reshape(-1, 6))
-        fresh[key] = rest
-        if rest is not None:
-            normals.append(rest)
+    keys = [tuple(np.delete(grasp, j)) for j in facet_contacts]
+    fresh = {key: cache[key] for key in keys if cache is not None and key in cache}
+    wanted = [key for key in keys if key not in fresh]
+    if wanted and enumerates_rest_hulls(len(grasp), table.shape[1]):
+        # an iteration's three-contact hulls in one call (0.2-0.25 ms each against 1.0-1.2)
+        sets = table[np.array(wanted + [wanted[0]] * (polygon_facets.SETS - len(wanted)))]
+        for key, rest in zip(wanted, three_contact_facets(sets)):
+            if rest is not None:
+                fresh[key] = rest
+    for key in wanted:
+        if key not in fresh:
+            fresh[key] = _rest_directions(table[list(key)].reshape(-1, 6))
+    normals = [current_hull.equations[:, :6]]
+    normals += [fresh[key] for key in keys if fresh[key] is not None]
     if cache is not None:
         cache.clear()
         cache.update(fresh)
