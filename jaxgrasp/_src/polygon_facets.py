@@ -65,8 +65,9 @@ def _kinds(m):
     Returns:
       g: (m, 3) the rows (1, cos θ_j, sin θ_j); fit: (3, m) its pseudo-inverse, which gives a
       polygon's (o - c, a, b) from its centred wrenches; vectors: (V, 3) the free directions of
-      a face's z_k: edge e's g_e x g_{e+1} (m), two spanning vertex e's plane g_e·z = 1 (2m),
-      and the unit vectors for a polygon the facet misses (3); columns: (3, K) each candidate's
+      a face's z_k: edge e's g_e x g_{e+1} (m), two spanning g_e's orthogonal complement for
+      vertex e (2m: z_k stays on g_e·z = 1), and the unit vectors for a polygon the facet
+      misses (3); columns: (3, K) each candidate's
       three parameters as polygon * V + vector; touched: (K, 3) 1 where the candidate's z_k
       starts at e1 (the facet meets polygon k), 0 where it is free; edges: (3, K) whether the
       parameter is an edge's.
@@ -149,8 +150,10 @@ def prefetch(edges):
     compilation.prefetch(_kernel, jax.ShapeDtypeStruct((SETS, 3, edges, 6), jnp.float64))
 
 
+@compilation.x64
 def three_contact_facets(wrenches):
-    """The unit outward facet normals of the hull of three contacts' wrenches.
+    """The unit outward facet normals of the hull of three contacts' wrenches (in float64,
+    whatever the caller's JAX setting).
 
     Args:
       wrenches: (R, 3, m, 6) R sets of three contacts' m cone-edge wrenches, in the order of
