@@ -5,8 +5,9 @@
 
 The machine's speed varies two to three times from one sitting to the next (the same W1 took
 0.75 s in one and 2.05 s in another), so a target in seconds can only be judged in a quiet
-sitting. A ratio to other code run in the same minutes can be judged in any: each round runs
-the workload once with each tree, each in a new process, alternating which goes first, and the
+sitting. A ratio to other code run in the same minutes can be judged in any, over several
+rounds (one round's ratio of W2 moved from 2.8 to 4.7 in one sitting): each round runs the
+workload once with each tree, each in a new process, alternating which goes first, and the
 ratio is taken per round.
 
 REV is a git revision (checked out into a temporary worktree, removed at the end) or the folder
