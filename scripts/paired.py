@@ -31,10 +31,10 @@ import sys
 import tempfile
 
 import numpy as np
+from bench import POWER_DRILL, QUALITY_RTOL  # (scripts/ is on the path of a script run here)
 
 HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-POWER_DRILL = os.path.join(HERE, "data", "meshes", "ycb", "035_power_drill", "textured.obj")
-WORKLOADS = {  # name: (object, fingers, mu); 8 cone edges each
+WORKLOADS = {  # bench.py's W2, W5, W6: (object, fingers, mu); 8 cone edges each
     "W2": ("knight", 4, 0.2),
     "W5": ("knight", 3, 0.5),
     "W6": (POWER_DRILL, 4, 0.5),
@@ -108,7 +108,7 @@ def compare(other, args):
         )
     q_this, q_then = np.array(this["quality"]), np.array(then["quality"])
     same_q = len(q_this) == len(q_then) and bool(
-        np.all(np.abs(q_this - q_then) <= 1e-9 * np.maximum(np.abs(q_then), 1e-300))
+        np.all(np.abs(q_this - q_then) <= QUALITY_RTOL * np.abs(q_then))
     )
     print(
         f"same initial grasps: {this['initial'] == then['initial']}; "
