@@ -1,0 +1,163 @@
+"""Where frictional Algorithm 2's time goes: a per-iteration profile on one thread.
+
+    python scripts/profile_alg2.py [--workload W2|W5|W6] [--strategy first|best]
+                                   [--restarts 20] [--core K]
+
+Runs the hull path of Algorithm 2 (`jaxgrasp._src.alg2_hull.hull_optimize`, what
+`jg.optimize` runs for frictional models) from Algorithm 1's grasps of a workload (paired.py's:
+bench.py's W2, W5 and W6, seed 0), one restart after another on one thread (BLAS limited to one
+thread; with --core, the process pinned to that core), after one restart as a warm-up that
+compiles the kernels. Its parts are timed by wrapping the functions that do them (a few
+microseconds a call of wrapping included), in wall time: pin the process (--core) so that it
+is the CPU time of one core.
+
+Printed: the seconds, the iterations (each restart's last one finds no improving swap) and
+the milliseconds an iteration; then per part its seconds, its share of the whole, its calls an
+iteration and its milliseconds a call. "The rest" is the NumPy and Python between the parts:
+Ω_C's classification, the cut bounds, the search's heap, three fingers' prefilter. The last
+line counts the walks that proved a loss, and the hulls: each restart's first, the swaps', and
+those of the other candidates no walk proved to lose. Every figure moves with the machine's
+speed, which varies two to three times between sittings here: compare shares, calls and
+counts, and time only against a run of the other code in the same minutes (paired.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import functools
+import os
+import time
+import warnings
+
+import jax
+import numpy as np
+import threadpoolctl
+from paired import WORKLOADS  # (scripts/ is on the path of a script run here)
+
+import jaxgrasp as jg
+from jaxgrasp._src import alg2_hull
+from jaxgrasp._src.contact import object_wrenches
+
+# (label, the alg2_hull attribute timed); the polygon kernel runs inside the bound directions
+PARTS = [
+    ("bound kernels: float32 first pass", None),
+    ("bound kernels: exact blocks", None),
+    ("deciding directions (their kernel)", "_deciding_directions"),
+    ("grasp hulls (Qhull)", "quality_hull"),
+    ("polar walks", "short_direction"),
+    ("bound directions", "_directions"),
+    ("  of which the polygon kernel", "three_contact_facets"),
+    ("rests' supports", "_rest_support"),
+    ("closest facet", "closest_facet"),
+]
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--workload", choices=sorted(WORKLOADS), default="W2")
+    parser.add_argument("--strategy", choices=["first", "best"], default="first")
+    parser.add_argument("--restarts", type=int, default=20)
+    parser.add_argument("--core", type=int, help="pin the process to this core")
+    args = parser.parse_args()
+    if args.restarts < 1:
+        parser.error("--restarts must be at least 1")
+    if args.core is not None:
+        if args.core not in os.sched_getaffinity(0):
+            parser.error(
+                f"--core {args.core}: this process may run on {sorted(os.sched_getaffinity(0))}"
+            )
+        os.sched_setaffinity(0, {args.core})
+
+    source, fingers, mu = WORKLOADS[args.workload]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the drill's CenterWarning
+        obj = jg.load_object(source)
+    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
+    fc = jg.find_fc_grasps(obj, model, restarts=args.restarts, seed=0)
+    grasps = np.asarray(fc.grasps)[np.asarray(fc.found)]
+    if len(grasps) == 0:
+        raise SystemExit("Algorithm 1 found no force-closure grasp to start from")
+
+    seconds, calls, outcomes = collections.Counter(), collections.Counter(), collections.Counter()
+    for label, name in PARTS:
+        if name is not None:
+            _time(name, label, seconds, calls)
+    kernel = alg2_hull._kernel_bounds
+
+    def bounds(table_j, *rest):
+        exact = table_j.dtype == np.float64
+        label = PARTS[1][0] if exact else PARTS[0][0]
+        start = time.perf_counter()
+        try:
+            return kernel(table_j, *rest)
+        finally:
+            seconds[label] += time.perf_counter() - start
+            calls[label] += 1
+
+    alg2_hull._kernel_bounds = bounds
+    walk = alg2_hull.short_direction
+
+    def counted_walk(*a, **k):
+        u = walk(*a, **k)
+        outcomes["walks that proved a loss"] += u is not None
+        return u
+
+    alg2_hull.short_direction = counted_walk
+    first = args.strategy == "first"
+    with jax.enable_x64(True), threadpoolctl.threadpool_limits(1):
+        table = np.asarray(object_wrenches(obj, model))
+        tables = alg2_hull.device_tables(table)
+        alg2_hull.hull_optimize(table, grasps[0], first, 200, tables)  # compiles the kernels
+        seconds.clear(), calls.clear(), outcomes.clear()
+        start = time.perf_counter()
+        swaps = 0
+        for grasp in grasps:
+            swaps += len(alg2_hull.hull_optimize(table, grasp, first, 200, tables)[1]) - 1
+        total = time.perf_counter() - start
+    iterations = calls["closest facet"]
+    print(
+        f"{args.workload} {args.strategy!r}, {len(grasps)} restart(s): {total:.2f} s, "
+        f"{iterations} iterations ({swaps} swaps), {1e3 * total / iterations:.1f} ms an iteration"
+    )
+    print(f"{'part':40s} {'s':>7s} {'share':>7s} {'calls/it':>9s} {'ms/call':>8s}")
+    timed = 0.0
+    for label, _ in PARTS:
+        s, n = seconds[label], calls[label]
+        if not label.startswith("  "):
+            timed += s
+        print(
+            f"{label:40s} {s:7.2f} {100 * s / total:6.1f}% {n / iterations:9.2f} "
+            f"{1e3 * s / max(n, 1):8.3f}"
+        )
+    print(
+        f"{'the rest (NumPy and Python between them)':40s} {total - timed:7.2f} "
+        f"{100 * (total - timed) / total:6.1f}%"
+    )
+    proved = outcomes["walks that proved a loss"]
+    hulls = calls["grasp hulls (Qhull)"]
+    print(
+        f"walks: {calls['polar walks']}, {proved} proved a loss; hulls: {hulls}: each restart's "
+        f"first ({len(grasps)}), the {swaps} swaps taken, and {hulls - len(grasps) - swaps} other "
+        "candidates' (no walk proved them losers)"
+    )
+
+
+def _time(name, label, seconds, calls):
+    """Replaces alg2_hull.<name> by a wrapper that adds its CPU time and calls under label."""
+    function = getattr(alg2_hull, name)
+
+    @functools.wraps(function)
+    def timed(*args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return function(*args, **kwargs)
+        finally:
+            seconds[label] += time.perf_counter() - start
+            calls[label] += 1
+
+    setattr(alg2_hull, name, timed)
+
+
+if __name__ == "__main__":
+    main()
