@@ -39,10 +39,12 @@ import jaxgrasp as jg
 from jaxgrasp._src import alg2_hull
 from jaxgrasp._src.contact import object_wrenches
 
-# (label, the alg2_hull attribute timed); the polygon kernel runs inside the bound directions
+# (label, the alg2_hull attribute timed); the polygon kernel runs inside the bound directions,
+# and the two kinds of bound kernel call are told apart by the table's dtype
+FIRST_PASS, EXACT_BLOCKS = "bound kernels: float32 first pass", "bound kernels: exact blocks"
 PARTS = [
-    ("bound kernels: float32 first pass", None),
-    ("bound kernels: exact blocks", None),
+    (FIRST_PASS, "_kernel_bounds"),
+    (EXACT_BLOCKS, None),
     ("deciding directions (their kernel)", "_deciding_directions"),
     ("grasp hulls (Qhull)", "quality_hull"),
     ("polar walks", "short_direction"),
@@ -82,20 +84,7 @@ def main():
     seconds, calls, outcomes = collections.Counter(), collections.Counter(), collections.Counter()
     for label, name in PARTS:
         if name is not None:
-            _time(name, label, seconds, calls)
-    kernel = alg2_hull._kernel_bounds
-
-    def bounds(table_j, *rest):
-        exact = table_j.dtype == np.float64
-        label = PARTS[1][0] if exact else PARTS[0][0]
-        start = time.perf_counter()
-        try:
-            return kernel(table_j, *rest)
-        finally:
-            seconds[label] += time.perf_counter() - start
-            calls[label] += 1
-
-    alg2_hull._kernel_bounds = bounds
+            _time(name, _bound_kind if name == "_kernel_bounds" else label, seconds, calls)
     walk = alg2_hull.short_direction
 
     def counted_walk(*a, **k):
@@ -109,7 +98,8 @@ def main():
         table = np.asarray(object_wrenches(obj, model))
         tables = alg2_hull.device_tables(table)
         alg2_hull.hull_optimize(table, grasps[0], first, 200, tables)  # compiles the kernels
-        seconds.clear(), calls.clear(), outcomes.clear()
+        for counter in (seconds, calls, outcomes):
+            counter.clear()
         start = time.perf_counter()
         swaps = 0
         for grasp in grasps:
@@ -143,8 +133,14 @@ def main():
     )
 
 
+def _bound_kind(table_j, *_):
+    """The label of a bound kernel call: exact blocks run on the float64 table."""
+    return EXACT_BLOCKS if table_j.dtype == np.float64 else FIRST_PASS
+
+
 def _time(name, label, seconds, calls):
-    """Replaces alg2_hull.<name> by a wrapper that adds its CPU time and calls under label."""
+    """Replaces alg2_hull.<name> by a wrapper that adds its wall time and calls under label (a
+    string, or a function of the call's arguments that returns one)."""
     function = getattr(alg2_hull, name)
 
     @functools.wraps(function)
@@ -153,8 +149,9 @@ def _time(name, label, seconds, calls):
         try:
             return function(*args, **kwargs)
         finally:
-            seconds[label] += time.perf_counter() - start
-            calls[label] += 1
+            key = label(*args) if callable(label) else label
+            seconds[key] += time.perf_counter() - start
+            calls[key] += 1
 
     setattr(alg2_hull, name, timed)
 
