@@ -43,6 +43,14 @@ CONE_RESTART = alg1._cone_restart  # before any test patches it
 PARENT = int(os.environ.setdefault("JAXGRASP_TEST_SPREAD_PARENT", str(os.getpid())))
 
 
+def _ready_ahead(shared):
+    """Hands the helpers started ahead (batching.helpers_ahead) slow_square's work, which each
+    answers once it has imported jaxgrasp, so that they take items from a spread's first: the
+    spread hands them the work again, a message they answer at once."""
+    for helper in batching._AHEAD:
+        helper.start(slow_square, shared)
+
+
 @pytest.fixture
 def two_workers(monkeypatch):
     """Two workers, helpers from the first item, and no helper kept from another test."""
@@ -89,8 +97,14 @@ def test_spread_raises_the_items_own_exception(two_workers):
 
 def test_spread_runs_here_what_a_helper_fails(two_workers):
     """A helper that fails an item is dropped and the item run here: every item from 20 on,
-    which fail only in a helper, comes from this process, and some before came from one."""
-    out = batching.spread(slow_square, (0.15, None, 20), range(40))
+    which fail only in a helper, comes from this process, and some before came from one. The
+    helper is started ahead and made ready before the run (`_ready_ahead`): left to start
+    within the run, it once took longer to import jaxgrasp than this process took over the
+    first 20 items (3 s), and took none of them."""
+    shared = (0.15, None, 20)
+    with batching.helpers_ahead(40):
+        _ready_ahead(shared)
+        out = batching.spread(slow_square, shared, range(40))
     assert [value for _, value in out] == [x * x for x in range(40)]
     assert {pid for pid, _ in out[20:]} == {os.getpid()}
     assert {pid for pid, _ in out[:20]} - {os.getpid()}
@@ -141,7 +155,7 @@ def test_helpers_started_ahead_are_taken_or_killed(two_workers):
     takes them (they are up sooner), and one never taken is killed when the block ends."""
     with batching.helpers_ahead(40):
         ahead = list(batching._AHEAD)
-        time.sleep(2.0)  # they import jaxgrasp meanwhile
+        _ready_ahead((0.05, None, 10**9))  # they have imported jaxgrasp: up from the first item
         out = batching.spread(slow_square, (0.05, None, 10**9), range(40))
         assert not batching._AHEAD  # taken
     assert [value for _, value in out] == [x * x for x in range(40)]
