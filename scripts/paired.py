@@ -41,8 +41,8 @@ WORKLOADS = {  # bench.py's W2, W5, W6: (object, fingers, mu); 8 cone edges each
 }
 
 
-def worker(workload, strategy, restarts):
-    """One run in this process, with whichever jaxgrasp PYTHONPATH gives; prints JSON."""
+def load_workload(workload):
+    """(object, contact model) of a workload, with whichever jaxgrasp PYTHONPATH gives."""
     import warnings
 
     import jaxgrasp as jg
@@ -51,7 +51,14 @@ def worker(workload, strategy, restarts):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the drill's CenterWarning
         obj = jg.load_object(source)
-    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
+    return obj, jg.ContactModel(fingers, mu=mu, cone_edges=8)
+
+
+def worker(workload, strategy, restarts):
+    """One run in this process, with whichever jaxgrasp PYTHONPATH gives; prints JSON."""
+    import jaxgrasp as jg
+
+    obj, model = load_workload(workload)
     jg.synthesize(obj, model, restarts=restarts, seed=0, strategy=strategy)
     res = jg.synthesize(obj, model, restarts=restarts, seed=0, strategy=strategy)
 

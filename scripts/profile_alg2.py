@@ -28,12 +28,11 @@ import collections
 import functools
 import os
 import time
-import warnings
 
 import jax
 import numpy as np
 import threadpoolctl
-from paired import WORKLOADS  # (scripts/ is on the path of a script run here)
+from paired import WORKLOADS, load_workload  # (scripts/ is on the path of a script run here)
 
 import jaxgrasp as jg
 from jaxgrasp._src import alg2_hull
@@ -71,11 +70,7 @@ def main():
             )
         os.sched_setaffinity(0, {args.core})
 
-    source, fingers, mu = WORKLOADS[args.workload]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the drill's CenterWarning
-        obj = jg.load_object(source)
-    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
+    obj, model = load_workload(args.workload)
     fc = jg.find_fc_grasps(obj, model, restarts=args.restarts, seed=0)
     grasps = np.asarray(fc.grasps)[np.asarray(fc.found)]
     if len(grasps) == 0:
