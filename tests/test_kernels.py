@@ -519,8 +519,8 @@ def test_bound_kernel_skips_no_chunk_that_holds_a_minimum(knight, fingers, mu):
 
 
 @pytest.mark.parametrize("edges", [4, 8])
-def test_edge_maxima_are_numpys_bit_for_bit(knight, edges):
-    # The NumPy supports of frictional Algorithm 2 (prefilter, cuts, Ω_C)
+def test_short_maxima_are_numpys_bit_for_bit(knight, edges):
+    # The NumPy supports of frictional Algorithm 2 (prefilter, cuts, Ω_C) and its bounds' maxima
     # must be the numbers np.max gives, or the ceilings would drift from the exact bounds.
     model = jg.ContactModel(4, mu=0.5, cone_edges=edges)
     with jax.enable_x64(True):
@@ -529,8 +529,10 @@ def test_edge_maxima_are_numpys_bit_for_bit(knight, edges):
     want = np.max(table @ directions.T, axis=1)
     assert np.array_equal(alg2_hull._supports(table, directions), want)
     values = (table.reshape(-1, 6) @ directions[0]).reshape(-1, edges)
-    assert np.array_equal(alg2_hull._edge_max(values), np.max(values, axis=1))
-    assert np.array_equal(alg2_hull._edge_max(values[:, :1]), values[:, 0])  # one edge
+    assert np.array_equal(alg2_hull._short_max(values), np.max(values, axis=1))
+    assert np.array_equal(alg2_hull._short_max(values[:, :1]), values[:, 0])  # one edge
+    bounds = np.diff(values, axis=1)  # (C, J) rows of another short width
+    assert np.array_equal(alg2_hull._short_max(bounds), np.max(bounds, axis=1))
     few = table[:4]  # a grasp's own contacts: np.max itself
     assert np.array_equal(alg2_hull._supports(few, directions), np.max(few @ directions.T, axis=1))
 

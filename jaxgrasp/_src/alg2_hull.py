@@ -131,12 +131,14 @@ def _first_of_each(rows):
     return np.sort(first)
 
 
-def _edge_max(values):
-    """(C, ...) the maximum over axis 1 of (C, m, ...) values (one per cone edge), as m - 1
-    elementwise maxima: the same numbers as np.max(values, axis=1), in a third to a half of
-    its time (NumPy's reduction over a short axis is slow: 1.24 against 0.46 ms for 2,744
-    candidates' supports on 8 edges and 12 directions, 1.27 against 0.64 ms for Ω_C on the
-    YCB drill). A few rows (a grasp's own contacts) are faster in np.max itself."""
+def _short_max(values):
+    """(C, ...) the maximum over a short axis 1 of (C, m, ...) values (one per cone edge, or
+    per column of (C, J) bounds), as m - 1 elementwise maxima: the same numbers as
+    np.max(values, axis=1), in a third to a tenth of its time (NumPy's reduction over a short
+    axis is slow: 1.24 against 0.46 ms for 2,744 candidates' supports on 8 edges and 12
+    directions, 1.27 against 0.64 ms for Ω_C on the YCB drill, 0.45 against 0.03 ms for the
+    drill's 7,983 rows of four bounds). A few rows (a grasp's own contacts) are faster in
+    np.max itself."""
     if len(values) < 32:
         return np.max(values, axis=1)
     out = values[:, 0].copy()
@@ -147,7 +149,7 @@ def _edge_max(values):
 
 def _supports(wrenches, directions):
     """(C, U) h_c(u) = max_i w_ci·u of (C, m, 6) wrenches on (U, 6) directions."""
-    return _edge_max((wrenches.reshape(-1, 6) @ directions.T).reshape(*wrenches.shape[:2], -1))
+    return _short_max((wrenches.reshape(-1, 6) @ directions.T).reshape(*wrenches.shape[:2], -1))
 
 
 def _rest_support(own, directions, facet_contacts):
@@ -380,10 +382,9 @@ def candidate_bounds(
         few = np.unique(np.argsort(rest, axis=1, kind="stable")[:, :PREFILTER_DIRECTIONS])
         support = _supports(candidate_wrenches[:], directions[few])  # (C, K): all gathered
         bounds = np.min(np.maximum(rest[None, :, few], support[:, None, :]), axis=-1)
-        rows = np.flatnonzero(np.max(bounds, axis=1) > threshold)
-    else:  # no ceilings yet (inf): every candidate
-        bounds = np.full((len(candidates), len(facet_contacts)), np.inf)
-        rows = np.arange(len(candidates))
+        rows = np.flatnonzero(_short_max(bounds) > threshold)
+    else:  # no ceilings yet (None: inf): every candidate
+        bounds, rows = None, np.arange(len(candidates))
     lowest_rest = np.min(rest, axis=0)  # (U,)
     order = np.argsort(lowest_rest, kind="stable")
     ascending = lowest_rest[order]
@@ -392,8 +393,13 @@ def candidate_bounds(
             tables, candidates, rows, directions, rest, len(own), BOUND_FIRST_PASS, order
         )
         fast = over(deciding, tables.fast)(rows) + tables.margin
-        bounds[rows] = fast
-        rows = rows[np.max(fast, axis=1) > threshold]
+        if bounds is None:  # rows is every candidate (no (C, J) copy: 2.3 % of a W6 iteration)
+            bounds = fast
+        else:
+            bounds[rows] = fast
+        rows = rows[_short_max(fast) > threshold]
+    if bounds is None:
+        bounds = np.full((len(candidates), len(facet_contacts)), np.inf)
 
     def exact(block):
         # A direction where every column's rest support exceeds every ceiling of the block
@@ -427,7 +433,7 @@ def in_bound_order(rows, ceilings, exact, n_cols, floor):
     can hold nothing that comes earlier. Each block is sorted once; a heap holds the head of
     each block.
     """
-    highest = np.max(ceilings, axis=1)
+    highest = _short_max(ceilings)
     order = np.argsort(-highest, kind="stable")
     pool, highest = rows[order], highest[order]
     made, blocks, heap = 0, [], []  # heap: (-bound, flat, block, position) of each block's head
@@ -565,7 +571,7 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
     """
     edges = table.shape[1]
     tables = device_tables(table) if tables is None else tables
-    every_wrench = table.reshape(-1, 6)
+    wrench_rows = np.ascontiguousarray(table.reshape(-1, 6).T)  # (6, N m), for Ω_C
     grasp = np.array(grasp)
     current = quality_hull(table[grasp].reshape(-1, 6))
     quality = ball_radius(current)
@@ -573,8 +579,10 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
     carried = np.zeros((0, 6))  # the latest cut directions, kept across iterations
     while quality > 0 and len(history) <= max_iter:
         plane, facet_contacts = closest_facet(current, edges)
-        # Ω_C; as one matrix-vector product (1.7 times faster than the stacked one)
-        beyond = _edge_max((every_wrench @ plane[:6]).reshape(-1, edges)) + plane[6] > CLASSIFY_TOL
+        # Ω_C; as one vector-matrix product with the wrenches' coordinates as rows (1.7 times
+        # faster than the stacked product, and 3 times faster than the wrenches as rows: 0.37
+        # against 1.12 ms on the YCB drill; rounding may differ in the last bit)
+        beyond = _short_max((plane[:6] @ wrench_rows).reshape(-1, edges)) + plane[6] > CLASSIFY_TOL
         beyond[grasp] = False
         candidates = np.flatnonzero(beyond)
         if len(candidates) == 0:
