@@ -14,6 +14,7 @@ from reference import contact_wrenches, ref_quality
 import jaxgrasp as jg
 from jaxgrasp._src.contact import object_wrenches
 from jaxgrasp._src.polar_ascent import short_direction
+from jaxgrasp._src.tolerances import ASCENT_ACTIVE_TOL
 
 
 def _unit(rng, count):
@@ -123,9 +124,9 @@ def test_degenerate_vertices_are_walked(knight, monkeypatch):
     degenerate = []  # the tight rows at each vertex the walks step from
     vertex_step = polar_ascent._vertex_step
 
-    def counted(wrenches, slack, active, x, basis):
-        degenerate.append(len(active))
-        return vertex_step(wrenches, slack, active, x, basis)
+    def counted(wrenches, slack, x, basis):
+        degenerate.append(np.count_nonzero(slack <= ASCENT_ACTIVE_TOL))
+        return vertex_step(wrenches, slack, x, basis)
 
     monkeypatch.setattr(polar_ascent, "_vertex_step", counted)
     model = jg.ContactModel(4, mu=0.5, cone_edges=8)
