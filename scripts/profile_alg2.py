@@ -1,7 +1,7 @@
 """Where frictional Algorithm 2's time goes: a per-iteration profile on one thread.
 
     python scripts/profile_alg2.py [--workload W2|W5|W6] [--strategy first|best]
-                                   [--restarts 20] [--core K]
+                                   [--restarts 20] [--core K] [--perf-control FIFO]
 
 Runs the hull path of Algorithm 2 (`jaxgrasp._src.alg2_hull.hull_optimize`, what
 `jg.optimize` runs for frictional models) from Algorithm 1's grasps of a workload (paired.py's:
@@ -19,12 +19,22 @@ line counts the walks that proved a loss, and the hulls: each restart's first, t
 those of the other candidates no walk proved to lose. Every figure moves with the machine's
 speed, which varies two to three times between sittings here: compare shares, calls and
 counts, and time only against a run of the other code in the same minutes (paired.py).
+
+What kind of code the time is spent in (the Python interpreter, NumPy's dispatch, XLA's
+runtime, or the arithmetic of the kernels, Qhull and BLAS), with Linux `perf`, sampling only
+the timed restarts:
+
+    mkfifo ctl
+    perf record -g -D -1 --control fifo:ctl -o perf.data -- \
+        python scripts/profile_alg2.py --core 1 --perf-control ctl
+    perf report -i perf.data --no-children --sort dso,sym -g none
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
 import functools
 import os
 import time
@@ -60,6 +70,12 @@ def main():
     parser.add_argument("--strategy", choices=["first", "best"], default="first")
     parser.add_argument("--restarts", type=int, default=20)
     parser.add_argument("--core", type=int, help="pin the process to this core")
+    parser.add_argument(
+        "--perf-control",
+        metavar="FIFO",
+        help="a FIFO that `perf record -D -1 --control fifo:FIFO` reads: 'enable' is written to "
+        "it just before the timed restarts and 'disable' just after",
+    )
     args = parser.parse_args()
     if args.restarts < 1:
         parser.error("--restarts must be at least 1")
@@ -95,11 +111,12 @@ def main():
         alg2_hull.hull_optimize(table, grasps[0], first, 200, tables)  # compiles the kernels
         for counter in (seconds, calls, outcomes):
             counter.clear()
-        start = time.perf_counter()
-        swaps = 0
-        for grasp in grasps:
-            swaps += len(alg2_hull.hull_optimize(table, grasp, first, 200, tables)[1]) - 1
-        total = time.perf_counter() - start
+        with _perf_sampling(args.perf_control):
+            start = time.perf_counter()
+            swaps = 0
+            for grasp in grasps:
+                swaps += len(alg2_hull.hull_optimize(table, grasp, first, 200, tables)[1]) - 1
+            total = time.perf_counter() - start
     iterations = calls["closest facet"]
     print(
         f"{args.workload} {args.strategy!r}, {len(grasps)} restart(s): {total:.2f} s, "
@@ -126,6 +143,22 @@ def main():
         f"first ({len(grasps)}), the {swaps} swaps taken, and {hulls - len(grasps) - swaps} other "
         "candidates' (no walk proved them losers)"
     )
+
+
+@contextlib.contextmanager
+def _perf_sampling(fifo):
+    """Tells `perf record` (started with -D -1 --control fifo:FIFO) to sample only inside."""
+    if fifo is None:
+        yield
+        return
+    with open(fifo, "w") as control:
+        control.write("enable\n")
+        control.flush()
+        try:
+            yield
+        finally:
+            control.write("disable\n")
+            control.flush()
 
 
 def _bound_kind(table_j, *_):
