@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import collections
 import contextlib
+import errno
 import functools
 import os
 import time
@@ -85,6 +86,13 @@ def main():
                 f"--core {args.core}: this process may run on {sorted(os.sched_getaffinity(0))}"
             )
         os.sched_setaffinity(0, {args.core})
+    control = None
+    if args.perf_control is not None:
+        try:  # non-blocking: a FIFO that no perf reads fails here instead of hanging
+            control = os.open(args.perf_control, os.O_WRONLY | os.O_NONBLOCK)
+        except OSError as error:
+            why = "no perf record reads it" if error.errno == errno.ENXIO else error.strerror
+            parser.error(f"--perf-control {args.perf_control}: {why}")
 
     obj, model = load_workload(args.workload)
     fc = jg.find_fc_grasps(obj, model, restarts=args.restarts, seed=0)
@@ -111,7 +119,7 @@ def main():
         alg2_hull.hull_optimize(table, grasps[0], first, 200, tables)  # compiles the kernels
         for counter in (seconds, calls, outcomes):
             counter.clear()
-        with _perf_sampling(args.perf_control):
+        with _perf_sampling(control):
             start = time.perf_counter()
             swaps = 0
             for grasp in grasps:
@@ -146,19 +154,18 @@ def main():
 
 
 @contextlib.contextmanager
-def _perf_sampling(fifo):
-    """Tells `perf record` (started with -D -1 --control fifo:FIFO) to sample only inside."""
-    if fifo is None:
+def _perf_sampling(control):
+    """Tells `perf record` (started with -D -1 --control fifo:FIFO; control: the FIFO's open
+    descriptor, or None) to sample only inside."""
+    if control is None:
         yield
         return
-    with open(fifo, "w") as control:
-        control.write("enable\n")
-        control.flush()
-        try:
-            yield
-        finally:
-            control.write("disable\n")
-            control.flush()
+    os.write(control, b"enable\n")
+    try:
+        yield
+    finally:
+        os.write(control, b"disable\n")
+        os.close(control)
 
 
 def _bound_kind(table_j, *_):

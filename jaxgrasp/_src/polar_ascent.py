@@ -149,7 +149,7 @@ def _vertex_step(wrenches, slack, x, basis):
     At a degenerate vertex (more than six active rows, such as one contact's m coplanar
     wrenches) another active row can block every edge of the basis at once; the walk then
     stops there. (Trying the bases that swap a blocking row in, up to four, proved no loser
-    more in 2,610 recorded walks of W2, W5 and W6, and took 2-3 % of an iteration.)"""
+    more in 2,610 recorded walks of W2, W5 and W6, and took 2-5 % of an iteration.)"""
     edges = -np.linalg.inv(wrenches[basis])  # column k keeps every basis row tight but row k
     end, free, k, blocker = _step(wrenches, slack, x, edges)
     if end is not None:
