@@ -143,7 +143,11 @@ def test_frictional_restarts_on_helpers_are_the_threads_results(box, monkeypatch
     monkeypatch.setattr(batching, "HELPERS_FROM", 1)
     calls, call = [], batching._Helper.call
     monkeypatch.setattr(batching._Helper, "call", lambda self, x: calls.append(1) or call(self, x))
-    helpers = jg.optimize(box, model, start, strategy="first", max_iter=6)
+    # the helper is started and ready before the run: the box's 24 short restarts can all end
+    # here before a helper started inside the run has imported jaxgrasp (CI failed so once)
+    with batching.helpers_ahead(len(start)):
+        _ready_ahead((0.05, None, 10**9))
+        helpers = jg.optimize(box, model, start, strategy="first", max_iter=6)
     assert calls  # some restarts ran in a helper
     assert np.array_equal(threads.grasps, helpers.grasps)
     np.testing.assert_array_equal(threads.history, helpers.history)
