@@ -38,6 +38,7 @@ import contextlib
 import errno
 import functools
 import os
+import stat
 import time
 
 import jax
@@ -89,6 +90,8 @@ def main():
     control = None
     if args.perf_control is not None:
         try:  # non-blocking: a FIFO that no perf reads fails here instead of hanging
+            if not stat.S_ISFIFO(os.stat(args.perf_control).st_mode):
+                parser.error(f"--perf-control {args.perf_control}: not a FIFO (mkfifo makes one)")
             control = os.open(args.perf_control, os.O_WRONLY | os.O_NONBLOCK)
         except OSError as error:
             why = "no perf record reads it" if error.errno == errno.ENXIO else error.strerror
