@@ -539,9 +539,10 @@ def test_short_maxima_are_numpys_bit_for_bit(knight, edges):
 
 @pytest.mark.parametrize("fingers", [3, 4, 5])
 def test_rest_support_is_the_maximum_over_the_other_contacts(fingers):
-    """rest_j(u), the support of a grasp without contact j, from the largest and second
-    largest support: the numbers of a plain maximum over the other contacts, ties included
-    (a contact given twice, and every support equal along one direction)."""
+    """rest_j(u), the support of a grasp without contact j (compiled loops): a plain maximum
+    over the other contacts, ties included (a contact given twice, and every support equal
+    along one direction), to the rounding of a dot product (its six products are summed in
+    another order than BLAS's)."""
     rng = np.random.default_rng(fingers)
     own = rng.normal(size=(fingers, 8, 6))
     own[1] = own[0]
@@ -552,14 +553,41 @@ def test_rest_support_is_the_maximum_over_the_other_contacts(fingers):
             support = np.max(own @ u.T, axis=1)  # (n, U)
             others = [[i for i in range(fingers) if i != j] for j in facet_contacts]
             want = np.stack([np.max(support[rows], axis=0) for rows in others])
-            assert np.array_equal(alg2_hull._rest_support(own, u, facet_contacts), want)
+            got = alg2_hull._rest_support(own, u, facet_contacts)
+            np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-14)
+
+
+@pytest.mark.parametrize("fingers,mu", [(4, 0.2), (3, 0.5)])
+def test_rest_support_rounding_changes_no_best_swap(knight, fingers, mu, monkeypatch):
+    """The rests' supports come from compiled loops, whose dot products may round otherwise
+    than a BLAS product in the last bit. "best" takes the same swaps either way (grasps,
+    histories, qualities bit for bit): among the swaps within TIE_RTOL of the best it takes
+    the lowest point, whatever order they are tried in. "first" takes the first improving
+    swap in bound order, and a bound that moves by a last bit can reorder candidates whose
+    bounds agree to it, so its path may differ (2 of 20 W2 restarts did when the loops came
+    in); its swaps still improve and its final grasps are still local optima, which
+    test_against_reference checks by brute force."""
+    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
+    grasps = jg.find_fc_grasps(knight, model, restarts=6, seed=7).grasps
+    compiled = jg.optimize(knight, model, grasps, strategy="best")
+
+    def blas(own, directions, facet_contacts):
+        support = np.max(own @ directions.T, axis=1)  # (n, U)
+        return np.stack([np.max(np.delete(support, j, axis=0), axis=0) for j in facet_contacts])
+
+    monkeypatch.setattr(alg2_hull, "_rest_support", blas)
+    plain = jg.optimize(knight, model, grasps, strategy="best")
+    assert plain.iterations.sum() >= 12
+    np.testing.assert_array_equal(compiled.grasps, plain.grasps)
+    np.testing.assert_array_equal(compiled.history, plain.history)
+    np.testing.assert_array_equal(compiled.quality, plain.quality)
 
 
 def test_first_of_each_row_is_np_uniques_first_occurrences(knight):
     """The bound directions' repeats are dropped as np.unique of the rows as bytes drops them
     (each distinct row's first occurrence, in index order): on the first iteration's own
     directions with their repeats, on rows repeated many times over, and where two different
-    rows share the sort key (its fallback)."""
+    rows share the sort key."""
 
     def want(rows):
         as_bytes = np.ascontiguousarray(rows).view(np.dtype((np.void, 48))).ravel()

@@ -14,12 +14,16 @@ from reference import contact_wrenches, ref_quality
 import jaxgrasp as jg
 from jaxgrasp._src.contact import object_wrenches
 from jaxgrasp._src.polar_ascent import short_direction
-from jaxgrasp._src.tolerances import ASCENT_ACTIVE_TOL
 
 
 def _unit(rng, count):
     u = rng.normal(size=(count, 6))
     return u / np.linalg.norm(u, axis=1, keepdims=True)
+
+
+def _least(w, directions):
+    """The direction of least support, where Algorithm 2 starts a walk."""
+    return directions[np.argmin(np.max(w @ directions.T, axis=0))]
 
 
 @pytest.mark.parametrize("fingers,mu", [(3, 0.5), (4, 0.2), (4, 0.5)])
@@ -41,7 +45,7 @@ def test_every_direction_found_is_a_proof(knight, fingers, mu):
         q = ref_quality(w)
         starts = _unit(rng, 200)
         for target in [0.99 * q, 1.05 * q, 1.5 * q] if q > 0 else [1e-9]:
-            u = short_direction(w, starts, target)
+            u = short_direction(w, _least(w, starts), target)
             if u is not None:
                 assert np.isclose(np.linalg.norm(u), 1.0)
                 assert np.max(w @ u) <= target
@@ -65,26 +69,16 @@ def test_simplex_nearest_facet_from_any_start():
         if q <= 1e-3:
             continue  # origin outside or nearly on the boundary
         for start in _unit(rng, 5):
-            u = short_direction(w, start[None], q * (1 + 1e-9))
+            u = short_direction(w, start, q * (1 + 1e-9))
             assert u is not None
             np.testing.assert_allclose(np.max(w @ u), q, rtol=1e-9)
         done += 1
 
 
-def test_start_normal_to_its_face(monkeypatch):
+def test_start_normal_to_its_face():
     """A start along the wrench of largest norm puts x on that one row's face and normal to it,
     so x's projection onto the face is zero: the walk leaves both ways along a direction inside
     the face, and on a 6-simplex still reaches the nearest facet."""
-    from jaxgrasp._src import polar_ascent
-
-    both_ways = []
-    step = polar_ascent._step
-
-    def counted(wrenches, slack, x, edges):
-        both_ways.append(edges.shape[1] == 2)
-        return step(wrenches, slack, x, edges)
-
-    monkeypatch.setattr(polar_ascent, "_step", counted)
     rng = np.random.default_rng(3)
     done = 0
     while done < 20:
@@ -94,9 +88,9 @@ def test_start_normal_to_its_face(monkeypatch):
         start = w[top] / np.linalg.norm(w[top])
         if q <= 1e-3 or np.argmax(w @ start) != top:
             continue
-        both_ways.clear()
-        u = short_direction(w, start[None], q * (1 + 1e-9))
-        assert both_ways and both_ways[0]  # the first step went both ways inside the face
+        trace = np.zeros(2, np.int64)
+        u = short_direction(w, start, q * (1 + 1e-9), trace=trace)
+        assert trace[1] == 1  # the first step went both ways inside the face
         assert u is not None
         np.testing.assert_allclose(np.max(w @ u), q, rtol=1e-9)
         done += 1
@@ -110,38 +104,28 @@ def test_origin_outside_gives_a_separating_direction():
         w = rng.normal(size=(24, 6)) * 0.3 + 3 * _unit(rng, 1)
         assert ref_quality(w) == 0.0
         for start in _unit(rng, 3):
-            u = short_direction(w, start[None], 1e-9)
+            u = short_direction(w, start, 1e-9)
             assert u is not None and np.max(w @ u) <= 1e-9
 
 
-def test_degenerate_vertices_are_walked(knight, monkeypatch):
+def test_degenerate_vertices_are_walked(knight):
     """One contact's eight wrenches are coplanar (a 2-flat), so facets through them make
     degenerate vertices of the polar (more than six active rows): on optimised grasps, where
     such facets are near the origin, the walk meets them and still proves a target 5 % above
     the quality for most grasps from random starts."""
-    from jaxgrasp._src import polar_ascent
-
-    degenerate = []  # the tight rows at each vertex the walks step from
-    vertex_step = polar_ascent._vertex_step
-
-    def counted(wrenches, slack, x, basis):
-        degenerate.append(np.count_nonzero(slack <= ASCENT_ACTIVE_TOL))
-        return vertex_step(wrenches, slack, x, basis)
-
-    monkeypatch.setattr(polar_ascent, "_vertex_step", counted)
     model = jg.ContactModel(4, mu=0.5, cone_edges=8)
     grasps = jg.find_fc_grasps(knight, model, restarts=6, seed=1).grasps
     opt = jg.optimize(knight, model, grasps, strategy="first", max_iter=4)
     wrenches = object_wrenches(knight, model)  # the optimiser's own, so that q is theirs
     rng = np.random.default_rng(0)
-    degenerate.clear()
+    trace = np.zeros(2, np.int64)  # [0]: the most rows active at a vertex stepped from
     proved = 0
     for grasp, q in zip(opt.grasps, opt.quality):
         w = wrenches[grasp].reshape(-1, 6)
         assert np.isclose(ref_quality(w), q, rtol=1e-9)
-        u = short_direction(w, _unit(rng, 500), q * 1.05)
+        u = short_direction(w, _least(w, _unit(rng, 500)), q * 1.05, trace=trace)
         if u is not None:
             assert np.max(w @ u) <= q * 1.05
             proved += 1
-    assert degenerate and max(degenerate) > 6
+    assert trace[0] > 6
     assert proved >= 4

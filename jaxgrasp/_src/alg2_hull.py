@@ -26,9 +26,10 @@ import typing
 
 import jax
 import jax.numpy as jnp
+import numba
 import numpy as np
 
-from jaxgrasp._src import compilation, polygon_facets
+from jaxgrasp._src import compilation, polygon_facets, support_loops
 from jaxgrasp._src.hull import ball_radius, closest_facet, estimate_hull, quality_hull
 from jaxgrasp._src.polar_ascent import short_direction
 from jaxgrasp._src.polygon_facets import three_contact_facets
@@ -109,26 +110,41 @@ def _directions(table, grasp, facet_contacts, current_hull, cache=None):
 
 def _first_of_each(rows):
     """The index of each distinct row's first occurrence in (K, 6) `rows`, ascending (rows equal
-    bit for bit are repeats): np.unique's return_index on the rows as bytes, sorted, in 0.6-0.7
-    of its time (0.58 against 0.95 ms for a knight iteration's 2,900 normals). The rows are
-    sorted by a key that equal rows share, a sum of products written out (elementwise, so that
-    each row's key is the same number wherever it is; a BLAS product need not be); a key that
-    two different rows share, which this cannot rule out, is checked for, and np.unique decides
-    then."""
-    weights = np.sqrt([1.0, 2.0, 3.0, 5.0, 7.0, 11.0])
-    key = rows[:, 0] * weights[0]
-    for k in range(1, 6):
-        key = key + rows[:, k] * weights[k]
-    by = np.argsort(key, kind="stable")  # stable: each run starts at its lowest index
-    key = key[by]
-    starts = np.concatenate([[True], key[1:] != key[:-1]])
-    first = by[starts]
-    bits = rows.view(np.int64)
-    if not np.array_equal(bits[by], bits[first][np.cumsum(starts) - 1]):  # a shared key
-        _, first = np.unique(
-            np.ascontiguousarray(rows).view(np.dtype((np.void, 48))).ravel(), return_index=True
-        )
-    return np.sort(first)
+    bit for bit are repeats): np.unique's return_index on the rows as bytes, sorted, in a
+    compiled loop (0.1 against 0.5 ms for a knight iteration's 2,900 normals with NumPy)."""
+    rows = np.ascontiguousarray(rows, dtype=np.float64)
+    return _first_of_each_loop(rows, rows.view(np.int64))
+
+
+@numba.njit(cache=True)
+def _first_of_each_loop(rows, bits):
+    """_first_of_each: the rows are sorted (stably) by a key that equal rows share, and in each
+    run of one key, a row is a repeat when it equals an earlier row of the run bit for bit
+    (two different rows may share a key)."""
+    weights = np.sqrt(np.array([1.0, 2.0, 3.0, 5.0, 7.0, 11.0]))
+    key = np.zeros(len(rows))
+    for i in range(len(rows)):
+        for c in range(6):
+            key[i] += rows[i, c] * weights[c]
+    by = np.argsort(key, kind="mergesort")  # stable: each run in index order
+    keep = np.zeros(len(rows), np.bool_)
+    start = 0
+    while start < len(rows):
+        end = start + 1
+        while end < len(rows) and key[by[end]] == key[by[start]]:
+            end += 1
+        for a in range(start, end):
+            repeat = False
+            for b in range(start, a):
+                same = True
+                for c in range(6):
+                    same &= bits[by[a], c] == bits[by[b], c]
+                if same:
+                    repeat = True
+                    break
+            keep[by[a]] = not repeat
+        start = end
+    return np.flatnonzero(keep)
 
 
 def _short_max(values):
@@ -154,18 +170,13 @@ def _supports(wrenches, directions):
 
 def _rest_support(own, directions, facet_contacts):
     """(J, U) rest_j(u): the support of the grasp's (n, m, 6) wrenches without contact
-    facet_contacts[j], on (U, 6) directions."""
-    support = _supports(own, directions)  # (n, U)
-    # Without contact j, the maximum over the others: the largest support where j does not
-    # give it, else the second largest (a few calls whatever J: np.delete per row took most of
-    # the time of a cut, which adds one direction)
-    top = np.argmax(support, axis=0)
-    columns = np.arange(support.shape[1])
-    largest = support[top, columns]
-    others = support.copy()
-    others[top, columns] = -np.inf
-    second = np.max(others, axis=0)
-    return np.where(top == np.asarray(facet_contacts)[:, None], second, largest)
+    facet_contacts[j], on (U, 6) directions (support_loops: one compiled call, 0.03 against
+    0.19 ms as a dozen NumPy calls on a knight iteration's directions)."""
+    return support_loops.rest_supports(
+        np.ascontiguousarray(own, dtype=np.float64),
+        np.ascontiguousarray(directions, dtype=np.float64),
+        np.asarray(facet_contacts, dtype=np.int64),
+    )
 
 
 def _chunk_least_rest(rest, count):
@@ -493,18 +504,10 @@ class _Cuts:
             [self.rest, _rest_support(self.own, directions, self.facet_contacts)], axis=1
         )
 
-    def bounds(self, wrenches, cols=None, start=0):
-        """Cut bounds on replacing contacts facet_contacts[cols] (B,) by points' (B, m, 6)
-        wrenches, (B,); or, cols None, on replacing each of them, (B, J). Over the directions
-        from `start` on (inf where there are none)."""
-        directions = self.directions[start:]
-        shape = (len(wrenches),) if cols is not None else (len(wrenches), len(self.rest))
-        if len(directions) == 0:
-            return np.full(shape, np.inf)
-        support = _supports(wrenches, directions)  # (B, K)
-        if cols is None:
-            return np.min(np.maximum(self.rest[None, :, start:], support[:, None, :]), axis=-1)
-        return np.min(np.maximum(self.rest[cols, start:], support), axis=1)
+    def bounds(self, wrenches, cols, start=0):
+        """(B,) cut bounds on replacing contacts facet_contacts[cols] (B,) by points' (B, m, 6)
+        wrenches, over the directions from `start` on (inf where there are none)."""
+        return support_loops.cut_bounds(wrenches, cols, self.directions, self.rest, start)
 
 
 def _uncut(order, n_cols, cuts, candidate_wrenches, limit, reaches):
@@ -542,6 +545,15 @@ def _uncut(order, n_cols, cuts, candidate_wrenches, limit, reaches):
             i += 1
         if not reaches(items[-1][1]):
             return
+
+
+def _walk_start(mine, col, directions, rest, cuts):
+    """The direction held, the bound's and then the cuts', on which a trial's support
+    max(rest_j(u), h_c(u)) is least (the first where several are), for the candidate's (m, 6)
+    wrenches `mine` replacing contact facet_contacts[col]: where the polar walk starts."""
+    least, at = support_loops.least_support(mine, directions, rest[col])
+    cut_least, cut_at = support_loops.least_support(mine, cuts.directions, cuts.rest[col])
+    return cuts.directions[cut_at] if cut_least < least else directions[at]
 
 
 class _Gathered:
@@ -626,16 +638,9 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
             trial[facet_contacts[col]] = candidates[c]
             wrenches = table[trial].reshape(-1, 6)
             # Most candidates tried lose: a direction of support under best_q proves it without
-            # a hull, and cuts the candidates after it like a losing hull's facets. The trial's
-            # support on the directions held is max(rest_j(u), h_c(u)): the rest's is known, so
-            # only the candidate's m wrenches are multiplied (a quarter of the product with
-            # four fingers, which took a fifth of a walk's time).
-            known = np.concatenate([directions, cuts.directions])
-            support = np.maximum(
-                np.concatenate([rest[col], cuts.rest[col]]),
-                _supports(candidate_wrenches[c : c + 1], known)[0],
-            )
-            short = short_direction(wrenches, known, best_q * (1 - CUT_RTOL), support)
+            # a hull, and cuts the candidates after it like a losing hull's facets.
+            start = _walk_start(candidate_wrenches[c], col, directions, rest, cuts)
+            short = short_direction(wrenches, start, best_q * (1 - CUT_RTOL))
             if short is not None:
                 cuts.add_direction(short)
                 continue
