@@ -44,6 +44,7 @@ from jaxgrasp._src.sizes import (
     CUTS_PER_HULL,
     DECIDING_SAMPLE,
     PREFILTER_DIRECTIONS,
+    WALK_STARTS,
     bucket,
 )
 from jaxgrasp._src.tolerances import (
@@ -556,6 +557,16 @@ def _walk_start(mine, col, directions, rest, cuts):
     return cuts.directions[cut_at] if cut_least < least else directions[at]
 
 
+def _more_starts(mine, col, directions, rest, cuts):
+    """The polar walk's further starts after _walk_start's fails: up to WALK_STARTS - 1
+    directions held, of least trial support each in a region of the sphere more than 60
+    degrees from the starts before it (support_loops.spread_starts)."""
+    every = np.concatenate([directions, cuts.directions])
+    supports = np.concatenate([rest[col], cuts.rest[col]])
+    starts = support_loops.spread_starts(mine, every, supports, WALK_STARTS, 0.5)
+    return every[starts[1:]]
+
+
 class _Gathered:
     """table[candidates], gathered only where it is indexed: with four fingers most
     candidates' wrenches are never read, and the whole (C, m, 6) took 0.4 ms of an 18 ms
@@ -639,8 +650,14 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
             wrenches = table[trial].reshape(-1, 6)
             # Most candidates tried lose: a direction of support under best_q proves it without
             # a hull, and cuts the candidates after it like a losing hull's facets.
+            target = best_q * (1 - CUT_RTOL)
             start = _walk_start(candidate_wrenches[c], col, directions, rest, cuts)
-            short = short_direction(wrenches, start, best_q * (1 - CUT_RTOL))
+            short = short_direction(wrenches, start, target)
+            if short is None:  # other starts, before a hull
+                for start in _more_starts(candidate_wrenches[c], col, directions, rest, cuts):
+                    short = short_direction(wrenches, start, target)
+                    if short is not None:
+                        break
             if short is not None:
                 cuts.add_direction(short)
                 continue

@@ -73,6 +73,11 @@ CUTS_PER_HULL = 16
 # ... and how many of the latest cut directions start the next iteration's cuts (16 to 128
 # measured alike, on the YCB drill and the knight; each costs its support in every cut bound).
 CARRIED_CUTS = 64
+# ... and the polar walks a candidate gets before its hull is built, each from a region of the
+# sphere not yet tried: on the walks recorded from W2 "first", "best" and W6, the first start's
+# failures held 55, 125 and 98 losers; three more starts proved 52, 115 and 89 of them (the next
+# three of least support, 32, 84 and 64), at about 0.02 ms a walk against a hull's 2.3 ms.
+WALK_STARTS = 4
 
 # Seven-finger Algorithm 2 on large objects: points per block of `swap_blocks` (each block's box
 # decides whether its swaps are scored: 25-30 % of the 62,500-face knight's blocks of 32 are,

@@ -43,6 +43,35 @@ def least_support(candidate, directions, rest):
 
 
 @numba.njit(cache=True)
+def spread_starts(candidate, directions, rest, count, cos_max):
+    """Up to `count` indices into the (U, 6) unit directions, in ascending order of the trial's
+    support max(rest[u], h_c(u)) (ties to the lower index), each at an angle of more than
+    arccos(cos_max) to every one before it: the least first (least_support's), then the least
+    of each region of the sphere not yet tried, where the walk may find another local maximum
+    of the polar."""
+    values = np.empty(directions.shape[0])
+    for u in range(directions.shape[0]):
+        values[u] = max(rest[u], _support(candidate, directions[u]))
+    chosen = np.empty(count, np.int64)
+    found = 0
+    for i in np.argsort(values, kind="mergesort"):  # stable: ties to the lower index
+        apart = True
+        for a in range(found):
+            near = 0.0
+            for c in range(6):
+                near += directions[i, c] * directions[chosen[a], c]
+            if near >= cos_max:
+                apart = False
+                break
+        if apart:
+            chosen[found] = i
+            found += 1
+            if found == count:
+                break
+    return chosen[:found]
+
+
+@numba.njit(cache=True)
 def rest_supports(own, directions, facet_contacts):
     """(J, U) rest_j(u): the support of the grasp's (n, m, 6) wrenches without contact
     facet_contacts[j], on (U, 6) directions (-inf for a grasp of one contact)."""
