@@ -3,7 +3,7 @@
 Any unit u bounds the largest-ball quality of CH(W) from above, Q(W) <= h_W(u) = max_i u·w_i.
 Frictional Algorithm 2 tries candidates in order of such a bound, and most of those it tries
 lose: their quality is at most the best one found. A direction with h_W(u) <= that quality
-proves it without a hull (a Qhull run costs 1.3–1.9 ms in 6-D; a walk here about 0.03 ms).
+proves it without a hull (a Qhull run costs 1.3–1.9 ms in 6-D; a walk here about 0.02 ms).
 
 The direction is searched for in the polar P = {x : W x <= 1}: the facet {u·w = d} of CH(W)
 is the vertex u/d of P, so the facets nearest the origin are the vertices of P farthest from
@@ -24,7 +24,7 @@ direction d has W d <= 0, a quality of 0.
 
 The walk is compiled (numba), as loops over the rows and the six coordinates: its steps are
 dozens of operations on a few 6-vectors and 32 rows, and written with NumPy arrays the calls'
-overhead was most of its time (0.48-0.58 ms a walk, against 0.03, on the walks recorded from
+overhead was most of its time (0.48-0.58 ms a walk, against 0.015-0.018, on the walks recorded from
 frictional Algorithm 2 on the knight and the YCB drill, which it proves alike). The 6x6 solves
 are written out too (Gauss-Jordan), which keeps LAPACK out of the compiled code. It is compiled
 once per machine, on first use (about 15 s; numba keeps it beside this file, or in its user
