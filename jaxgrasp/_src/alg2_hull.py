@@ -112,7 +112,8 @@ def _directions(table, grasp, facet_contacts, current_hull, cache=None):
 def _first_of_each(rows):
     """The index of each distinct row's first occurrence in (K, 6) `rows`, ascending (rows equal
     bit for bit are repeats): np.unique's return_index on the rows as bytes, sorted, in a
-    compiled loop (0.1 against 0.5 ms for a knight iteration's 2,900 normals with NumPy)."""
+    compiled loop (0.39-0.41 ms for 2,900 rows with repeats, against 0.61 for a sort and
+    comparisons written with NumPy)."""
     rows = np.ascontiguousarray(rows, dtype=np.float64)
     return _first_of_each_loop(rows, rows.view(np.int64))
 
@@ -480,8 +481,9 @@ class _Cuts:
     direction along which other candidates are likely short too, and max(rest_j(u), h_c(u)) is
     an upper bound on each of their qualities like any other direction's. Skipping a candidate
     whose bound falls below best_q changes no result: it could not have improved. The bound is
-    evaluated only for the candidates the loop reaches, a block of them at a time (one product
-    per block, and one more per block for the directions added while it is tried).
+    evaluated only for the candidates the loop reaches, a block of them at a time (one compiled
+    call per block, support_loops.cut_bounds, and one more per block for the directions added
+    while it is tried).
     """
 
     def __init__(self, own, facet_contacts):

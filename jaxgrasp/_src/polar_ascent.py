@@ -24,11 +24,11 @@ direction d has W d <= 0, a quality of 0.
 
 The walk is compiled (numba), as loops over the rows and the six coordinates: its steps are
 dozens of operations on a few 6-vectors and 32 rows, and written with NumPy arrays the calls'
-overhead was most of its time (0.48-0.58 ms a walk, against 0.015-0.018, on the walks recorded from
-frictional Algorithm 2 on the knight and the YCB drill, which it proves alike). The 6x6 solves
-are written out too (Gauss-Jordan), which keeps LAPACK out of the compiled code. It is compiled
-once per machine, on first use (about 15 s; numba keeps it beside this file, or in its user
-cache where that is read-only); a process then loads it in about 0.5 s.
+overhead was most of its time (0.48-0.58 ms a walk, against 0.015-0.018, on the walks
+recorded from frictional Algorithm 2 on the knight and the YCB drill, which it proves alike).
+The 6x6 solves are written out too (Gauss-Jordan), which keeps LAPACK out of the compiled code.
+It is compiled once per machine, on first use (about 15 s; numba keeps it beside this file, or
+in its user cache where that is read-only); a process then loads it in about 0.5 s.
 """
 
 from __future__ import annotations

@@ -6,8 +6,10 @@ for it many times an iteration on small inputs: one candidate's m wrenches, or t
 n m, on a few hundred directions. Written with NumPy, each such call is a dozen array calls
 whose overhead is most of its time; written as loops over the six coordinates, it is one call.
 Every number is a sum of six products in the order c = 0..5, so it may differ from a BLAS
-product's in the last bit: every use of them is a bound with margins far above that
-(BOUND_SLACK, CUT_RTOL), and none decides a swap.
+product's in the last bit. Every use of them is a bound, with margins far above that
+(BOUND_SLACK, CUT_RTOL): "best" takes the same swaps either way, and "first", which tries
+candidates in the order of their bounds, may break a last-bit tie between two otherwise
+(tests/test_kernels.py::test_rest_support_rounding_changes_no_best_swap).
 """
 
 from __future__ import annotations
