@@ -173,7 +173,7 @@ def _supports(wrenches, directions):
 def _rest_support(own, directions, facet_contacts):
     """(J, U) rest_j(u): the support of the grasp's (n, m, 6) wrenches without contact
     facet_contacts[j], on (U, 6) directions (support_loops: one compiled call, 0.03 against
-    0.19 ms as a dozen NumPy calls on a knight iteration's directions)."""
+    0.15 ms a call as a dozen NumPy calls, profile_alg2.py on W2 "first")."""
     return support_loops.rest_supports(
         np.ascontiguousarray(own, dtype=np.float64),
         np.ascontiguousarray(directions, dtype=np.float64),

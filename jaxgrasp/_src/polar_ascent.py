@@ -58,10 +58,10 @@ def short_direction(wrenches, start, target, trace=None):
         active at a vertex it stepped from, and whether its first step went both ways along a
         direction inside a face (1) or not.
 
-    One start: in frictional Algorithm 2 (the knight with 3 and 4 fingers, the YCB drill with 4)
-    it proved 82–94 % of the losing candidates that reach it; two or three starts proved
-    88–97 %, but a winning candidate, which must fail every start before its hull is built,
-    then cost more, and the whole came out slower (session 20, with the walks in NumPy).
+    One start proves most losing candidates (82–94 % in session 20). Frictional Algorithm 2
+    gives a candidate whose first walk fails up to sizes.WALK_STARTS - 1 more, from other
+    regions of the sphere: compiled, a winner's failed walks cost 0.02 ms each against its
+    hull's 2.3 ms (in NumPy, extra starts had made the whole slower).
     """
     found, u = _walk(
         np.ascontiguousarray(wrenches, dtype=np.float64),
