@@ -274,15 +274,11 @@ def _simplex_inputs(table, blocks):
 def prefetch(obj: GraspObject, model: ContactModel, strategy: str, max_iter: int) -> None:
     """Starts loading the kernels that optimize(obj, model, ..., strategy=strategy,
     max_iter=max_iter) will run, in the background (compilation.prefetch): seven frictionless
-    fingers' Algorithm 2 and qualities (one kernel each), or four frictional fingers' rest hulls
-    (polygon_facets; the bound kernels' shapes depend on the run). synthesize calls it before
-    Algorithm 1, beside which their loading (0.3-0.5 s from the persistent cache) runs."""
+    fingers' Algorithm 2 and qualities (one kernel each); nothing for frictional models (the bound
+    kernels' shapes depend on the run). synthesize calls it before Algorithm 1, beside which
+    their loading (0.3-0.5 s from the persistent cache) runs."""
     if not model.simplex:
-        from jaxgrasp._src import alg2_hull, polygon_facets
-
-        if alg2_hull.enumerates_rest_hulls(model.fingers, model.wrenches_per_contact):
-            polygon_facets.prefetch(model.wrenches_per_contact)
-        return
+        return  # frictional Algorithm 2's compiled loops (numba) load on its first call
     table = object_wrenches(obj, model)
     inputs = _simplex_inputs(table, _swap_blocks(obj, table))
     inputs = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), inputs)

@@ -90,9 +90,8 @@ def _directions(table, grasp, facet_contacts, current_hull, cache=None):
     fresh = {key: cache[key] for key in keys if cache is not None and key in cache}
     wanted = [key for key in keys if key not in fresh]
     if wanted and enumerates_rest_hulls(len(grasp), table.shape[1]):
-        # an iteration's three-contact hulls in one call (0.2-0.25 ms each against 1.0-1.2)
-        sets = table[np.array(wanted + [wanted[0]] * (polygon_facets.SETS - len(wanted)))]
-        for key, rest in zip(wanted, three_contact_facets(sets)):
+        # an iteration's three-contact hulls in one call (0.05 ms each against 0.45 by Qhull)
+        for key, rest in zip(wanted, three_contact_facets(table[np.array(wanted)])):
             if rest is not None:
                 fresh[key] = rest
     for key in wanted:

@@ -19,13 +19,18 @@ the facet misses any z_k. The three kinds have three parameters in all, and N^T 
 them (Cramer's rule, for every candidate at once). A candidate is a facet when no wrench lies
 outside it; that test is on the wrenches themselves.
 
-One jitted float64 kernel does every candidate of up to four sets (an iteration's rest hulls)
-at once: one compiled shape per m. On W2's and W6's recorded rest hulls (241 on the knight, 263
-on the YCB drill) its normals are Qhull's unique ones, rounded to nine decimals, and it took
-0.20-0.25 ms a set against 1.0-1.2 ms through Qhull (`alg2_hull._rest_directions`). The bound
-needs no more: any unit direction gives one, and the results are Qhull's (tests/
-test_polygon_facets.py). A set not of the form above (a fit that leaves more than rounding, or
-wrenches that do not span R^6) is None, and the caller asks Qhull.
+The candidates are enumerated in a compiled loop (numba), in float64: each set's 3x3 systems,
+the edges' signs, and its support over the wrenches, which stops at the first wrench outside.
+The small dense parts (each polygon's fit, the SVD of L) are NumPy calls over every set at once.
+The jitted XLA kernel it replaced gave Qhull's unique normals, rounded to nine decimals, on W2's
+and W6's recorded rest hulls (241 on the knight, 263 on the YCB drill), and this loop finds the
+same facets as that kernel to 1.4e-13 (400 of the knight's sets, 3 to 16 edges). An
+iteration asks for the sets it has not cached, 2.7-3.1 on average: 0.13 ms for three (0.05 a
+set on 8 edges), against 0.27-0.30 for the XLA kernel (four sets a call, its one compiled
+shape) and 0.45 a set through Qhull (`alg2_hull._rest_directions`; timeit, in session 27's
+quick sitting). The bound needs no more: any unit direction gives one, and the results are
+Qhull's (tests/test_polygon_facets.py). A set not of the form above (a fit that leaves more
+than rounding, or wrenches that do not span R^6) is None, and the caller asks Qhull.
 """
 
 from __future__ import annotations
@@ -33,25 +38,19 @@ from __future__ import annotations
 import functools
 import itertools
 
-import jax
-import jax.numpy as jnp
+import numba
 import numpy as np
 
-from jaxgrasp._src import compilation
 from jaxgrasp._src.tolerances import RANK_RTOL
 
 # A wrench may lie this far (relative to the largest centred coordinate) from the plane
 # o + cos θ a + sin θ b fitted to its polygon: rounding, not a polygon of another form.
 FIT_RTOL = 1e-12
 
-# Cone edges up to which the kernel is used: its m^3 + 6m^2 + 3 candidates took 0.11, 0.25, 0.79,
-# 1.9 and 10.7 ms a set with 4, 8, 12, 16 and 24 edges, Qhull 0.32, 1.2, 2.8, 5.5 and 17.3 ms
-# (the knight's wrenches, by four sets a call).
+# Cone edges up to which the kernel is used: its m^3 + 6m^2 + 3 candidates took 0.021, 0.051,
+# 0.13, 0.29 and 0.96 ms a set with 4, 8, 12, 16 and 24 edges, Qhull 0.065, 0.45, 1.3, 2.7 and
+# 8.4 ms (the knight's wrenches, three sets a call; session 27's quick sitting).
 MAX_EDGES = 24
-
-# Sets a kernel call takes (fewer are padded), so that the kernel has one shape per m: an
-# iteration's hulls without each contact, at most one a finger of four.
-SETS = 4
 
 # A candidate is a facet when no wrench lies more than this outside it (wrench coordinates are
 # of order one); an edge's parameter may exceed 0 by this much (rounding) and still be tried.
@@ -99,69 +98,131 @@ def _kinds(m):
     return g, np.linalg.pinv(g), vectors, columns, np.array(touched, float), edges
 
 
-def _cross(a, b):
-    """a x b for (3, K) columns."""
-    return jnp.stack(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+@numba.njit(cache=True)
+def _det(a, b, c):
+    """a·(b x c) of three 3-vectors: the determinant with rows a, b, c."""
+    return (
+        a[0] * (b[1] * c[2] - b[2] * c[1])
+        + a[1] * (b[2] * c[0] - b[0] * c[2])
+        + a[2] * (b[0] * c[1] - b[1] * c[0])
     )
 
 
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+@numba.njit(cache=True)
+def _candidate_facets(q, u, s, vt, vectors, columns, touched, edges):
+    """(normals (R, K, 6), facet (R, K)) of R sets' K candidates, from each set's centred
+    (3, m, 6) wrenches q and the SVD u, s, vt of its (9, 6) L = [o'; a; b] (rows polygon-major).
+
+    For each set: N's rows (u's last three columns) and L^+ (from the first six), each free
+    direction's column of N^T z and part of n, then per candidate its 3x3 system by Cramer's
+    rule, the edges' signs, and its support over the wrenches, which stops at the first wrench
+    outside (most candidates that pass the signs are not facets)."""
+    sets, m = q.shape[0], q.shape[2]
+    V, K = vectors.shape[0], columns.shape[1]
+    normals = np.zeros((sets, K, 6))
+    facet = np.zeros((sets, K), np.bool_)
+    null = np.empty((3, 3, 3))  # polygon k's rows of N
+    inverse = np.empty((3, 3, 6))  # L^+'s columns, by polygon and row
+    system = np.empty((3 * V, 3))  # each free parameter's column of N^T z
+    normal = np.empty((3 * V, 6))  # its part of n
+    det = np.empty(K)
+    rhs, n = np.empty(3), np.empty(6)
+    for r in range(sets):
+        for k in range(3):
+            for i in range(3):
+                for j in range(3):
+                    null[k, i, j] = u[r, 3 * k + i, 6 + j]
+                for c in range(6):
+                    x = 0.0
+                    for j in range(6):
+                        x += vt[r, j, c] / s[r, j] * u[r, 3 * k + i, j]
+                    inverse[k, i, c] = x
+        for k in range(3):
+            for v in range(V):
+                for j in range(3):
+                    x = 0.0
+                    for i in range(3):
+                        x += vectors[v, i] * null[k, i, j]
+                    system[k * V + v, j] = x
+                for c in range(6):
+                    x = 0.0
+                    for i in range(3):
+                        x += vectors[v, i] * inverse[k, i, c]
+                    normal[k * V + v, c] = x
+        top = 0.0
+        for e in range(K):
+            det[e] = _det(system[columns[0, e]], system[columns[1, e]], system[columns[2, e]])
+            top = max(top, abs(det[e]))
+        for e in range(K):
+            if not abs(det[e]) > RANK_RTOL * top:
+                continue
+            for j in range(3):  # the e1 of each touched z_k, moved over
+                rhs[j] = -(
+                    touched[e, 0] * null[0, 0, j]
+                    + touched[e, 1] * null[1, 0, j]
+                    + touched[e, 2] * null[2, 0, j]
+                )
+            a, b, c = system[columns[0, e]], system[columns[1, e]], system[columns[2, e]]
+            t0 = _det(rhs, b, c) / det[e]
+            t1 = _det(a, rhs, c) / det[e]
+            t2 = _det(a, b, rhs) / det[e]
+            # an edge's parameter above 0 puts its polygon's other vertices outside (for a
+            # convex polygon in counter-clockwise order, g_l·(g_e x g_e+1) > 0 for every
+            # other vertex l)
+            if (edges[0, e] and t0 > FACET_TOL) or (edges[1, e] and t1 > FACET_TOL):
+                continue
+            if edges[2, e] and t2 > FACET_TOL:
+                continue
+            length = 0.0
+            for c in range(6):
+                n[c] = (
+                    touched[e, 0] * inverse[0, 0, c]
+                    + touched[e, 1] * inverse[1, 0, c]
+                    + touched[e, 2] * inverse[2, 0, c]
+                    + t0 * normal[columns[0, e], c]
+                    + t1 * normal[columns[1, e], c]
+                    + t2 * normal[columns[2, e], c]
+                )
+                length += n[c] * n[c]
+            length = np.sqrt(length)
+            for c in range(6):
+                n[c] /= length  # unit, at 1 / length from the centroid
+            inside = True
+            for k in range(3):
+                for i in range(m):
+                    x = 0.0
+                    for c in range(6):
+                        x += n[c] * q[r, k, i, c]
+                    if x > 1 / length + FACET_TOL:
+                        inside = False
+                        break
+                if not inside:
+                    break
+            if inside:
+                facet[r, e] = True
+                normals[r, e] = n
+    return normals, facet
 
 
-def _one_set(wrenches):
-    """(normals (K, 6), facet (K,), fits ()) for one (3, m, 6) set: the kernel's body."""
-    g, fit, vectors, columns, touched, edges = _kinds(wrenches.shape[1])
-    q = wrenches - jnp.mean(wrenches.reshape(-1, 6), axis=0)
-    planes = fit @ q  # (3, 3, 6)
-    fits = jnp.max(jnp.abs(g @ planes - q)) <= FIT_RTOL * jnp.max(jnp.abs(q))
-    u, s, vt = jnp.linalg.svd(planes.reshape(9, 6))
-    fits &= s[-1] > RANK_RTOL * s[0]  # the wrenches span R^6
-    null = u[:, 6:].reshape(3, 3, 3)  # polygon k's rows of N
-    inverse = ((vt.T / s) @ u[:, :6].T).reshape(6, 3, 3).transpose(1, 2, 0)  # (k, 3, 6): L^+
-    system = (vectors @ null).reshape(-1, 3).T  # (3, 3V): each parameter's column of N^T z
-    normal = (vectors @ inverse).reshape(-1, 6)  # (3V, 6): its part of n
-    rhs = -(touched @ null[:, 0, :]).T  # (3, K): the e1 of each touched z_k, moved over
-    a, b, c = system[:, columns[0]], system[:, columns[1]], system[:, columns[2]]
-    bc = _cross(b, c)
-    det = _dot(a, bc)
-    solvable = jnp.abs(det) > RANK_RTOL * jnp.max(jnp.abs(det))
-    det = jnp.where(solvable, det, 1.0)
-    t = jnp.stack([_dot(rhs, bc), _dot(a, _cross(rhs, c)), _dot(a, _cross(b, rhs))]) / det
-    n = touched @ inverse[:, 0, :] + sum(t[i, :, None] * normal[columns[i]] for i in range(3))
-    length = jnp.sqrt(jnp.sum(n * n, axis=1))
-    n = n / length[:, None]  # unit, at 1 / length from the centroid
-    support = jnp.max(n @ q.reshape(-1, 6).T, axis=1)
-    # an edge's parameter above 0 puts its polygon's other vertices outside (for a convex
-    # polygon in counter-clockwise order, g_l·(g_e x g_e+1) > 0 for every other vertex l)
-    facet = solvable & jnp.all((t <= FACET_TOL) | ~edges, axis=0)
-    return n, facet & (support <= 1 / length + FACET_TOL), fits
-
-
-_kernel = jax.jit(jax.vmap(_one_set))
-
-
-@compilation.x64
-def prefetch(edges):
-    """Starts loading (or compiling) the kernel for m = edges in the background
-    (compilation.prefetch): 0.4 s from the persistent cache in a new process, 1.3-1.6 s to
-    compile."""
-    compilation.prefetch(_kernel, jax.ShapeDtypeStruct((SETS, 3, edges, 6), jnp.float64))
-
-
-@compilation.x64
 def three_contact_facets(wrenches):
-    """The unit outward facet normals of the hull of three contacts' wrenches (in float64,
-    whatever the caller's JAX setting).
+    """The unit outward facet normals of the hull of three contacts' wrenches, in float64.
 
     Args:
       wrenches: (R, 3, m, 6) R sets of three contacts' m cone-edge wrenches, in the order of
-        `contact.edge_directions` (m >= 3); R = SETS for the one compiled shape.
+        `contact.edge_directions` (m >= 3).
     Returns:
       A list of R entries: (F, 6) unit normals (each facet once, up to rounding), or None for a
       set not of the form in the module docstring (or where fewer than seven facets are found).
     """
-    n, facet, fits = (np.asarray(x) for x in compilation.run(_kernel, np.asarray(wrenches, float)))
+    wrenches = np.asarray(wrenches, dtype=np.float64)
+    g, fit, vectors, columns, touched, edges = _kinds(wrenches.shape[2])
+    q = wrenches - wrenches.reshape(len(wrenches), -1, 6).mean(axis=1)[:, None, None, :]
+    planes = fit @ q  # (R, 3, 3, 6): each polygon's (o - c, a, b)
+    scale = np.abs(q).reshape(len(q), -1).max(axis=1)
+    fits = np.abs(g @ planes - q).reshape(len(q), -1).max(axis=1) <= FIT_RTOL * scale
+    u, s, vt = np.linalg.svd(planes.reshape(-1, 9, 6))
+    fits &= s[:, -1] > RANK_RTOL * s[:, 0]  # the wrenches span R^6
+    s = np.where(fits[:, None], s, 1.0)  # (a set that fails is not solved for)
+    n, facet = _candidate_facets(q, u, s, vt, vectors, columns, touched, edges)
     # (a hull in R^6 has at least seven facets: fewer found would be a case this misses)
     return [n[r][facet[r]] if fits[r] and facet[r].sum() > 6 else None for r in range(len(n))]
