@@ -164,7 +164,7 @@ def test_helpers_started_ahead_are_taken_or_killed(two_workers):
         assert not batching._AHEAD  # taken
     assert [value for _, value in out] == [x * x for x in range(40)]
     assert {pid for pid, _ in out} - {os.getpid()}  # a helper ready from the start took some
-    assert batching._IDLE == ahead  # it worked, so it waits for the next spread
+    assert len(ahead) == 2 and set(batching._IDLE) == set(ahead)  # they worked: they wait
     batching.stop_helpers()
     with batching.helpers_ahead(40):
         unused = list(batching._AHEAD)
@@ -186,13 +186,17 @@ def test_helpers_use_the_parents_persistent_cache(two_workers, tmp_path, monkeyp
     assert in_helpers == {(folder, True)}
 
 
-def test_a_helper_waits_for_the_next_spread_and_leaves_when_idle(two_workers, monkeypatch):
-    """A helper that worked takes the next spread's items at once (the same process, no new
-    launch, the new shared values); once idle longer than HELPER_IDLE_S it exits by itself, and
-    the next spread starts a new one. helpers_ahead starts none while one waits."""
+def test_helpers_wait_for_the_next_spread_and_leave_when_idle(two_workers, monkeypatch):
+    """Helpers that worked take the next spread's items at once, all of them (the same
+    processes, no new launch, the new shared values; this thread takes none while they do);
+    once idle longer than HELPER_IDLE_S they exit by themselves, and the next spread starts new
+    ones. helpers_ahead starts none while they wait."""
     monkeypatch.setattr(batching, "HELPER_IDLE_S", 3.0)
-    first = batching.spread(slow_square, (0.1, None, 10**9), range(60))  # a helper starts in ~2 s
-    (helper,) = batching._IDLE
+    with batching.helpers_ahead(40):
+        _ready_ahead((0.05, None, 10**9))
+        batching.spread(slow_square, (0.05, None, 10**9), range(40))
+    kept = list(batching._IDLE)
+    assert len(kept) == 2  # one a worker
     launched, launch = [], batching._Helper.launch
     monkeypatch.setattr(
         batching._Helper, "launch", lambda self: launched.append(self) or launch(self)
@@ -201,12 +205,35 @@ def test_a_helper_waits_for_the_next_spread_and_leaves_when_idle(two_workers, mo
         assert not batching._AHEAD
         second = batching.spread(slow_square, (0.01, 7, 10**9), [x for x in range(40) if x != 7])
     assert [v for _, v in second] == [x * x for x in range(40) if x != 7]
-    helper_pids = {pid for pid, _ in first + second} - {os.getpid()}
-    assert len(helper_pids) == 1 and helper.process.pid in helper_pids and not launched
-    assert batching._IDLE == [helper]
-    assert helper.process.wait(timeout=30) == 0  # left by itself after 3 s at rest
+    assert {pid for pid, _ in second} <= {helper.process.pid for helper in kept}
+    assert not launched and set(batching._IDLE) == set(kept)
+    for helper in kept:
+        assert helper.process.wait(timeout=30) == 0  # left by itself after 3 s at rest
     third = batching.spread(slow_square, (0.05, None, 10**9), range(40))
-    assert [v for _, v in third] == [x * x for x in range(40)] and len(launched) == 1
+    assert [v for _, v in third] == [x * x for x in range(40)] and len(launched) == 2
+
+
+def where_held(shared, x):
+    """(pid, the cores where x runs)."""
+    time.sleep(shared)
+    return os.getpid(), tuple(sorted(os.sched_getaffinity(0)))
+
+
+@pytest.mark.skipif(
+    not hasattr(os, "sched_setaffinity") or len(batching.CORES or []) < 2,
+    reason="holds a process to a core: Linux, two cores",
+)
+def test_each_helper_is_held_to_a_core_of_its_own(two_workers):
+    """A helper per worker, each on one core and no two on the same one; this process's cores
+    stay as they were."""
+    before = os.sched_getaffinity(0)
+    with batching.helpers_ahead(40):
+        _ready_ahead((0.05, None, 10**9))
+        out = batching.spread(where_held, 0.05, range(40))
+    held = {pid: cores for pid, cores in out if pid != os.getpid()}
+    assert len(held) == 2 and all(len(cores) == 1 for cores in held.values())
+    assert len(set(held.values())) == 2 and set(held.values()) <= {(c,) for c in batching.CORES}
+    assert os.sched_getaffinity(0) == before
 
 
 def test_no_helper_is_kept_after_an_error(two_workers):
@@ -219,10 +246,13 @@ def test_no_helper_is_kept_after_an_error(two_workers):
 def test_a_kept_helper_serves_only_runs_with_its_cache(two_workers, tmp_path, monkeypatch):
     """A helper keeps the persistent cache it was first given: a run with another cache (here:
     one turned on after it) gets a new helper, with that cache, and the old one is ended."""
-    batching.spread(where_kept, 0.1, range(60))  # a helper starts in about 2 s
-    (old,) = batching._IDLE
+    batching.spread(where_kept, 0.1, range(60))  # the helpers start in about 2 s
+    old = list(batching._IDLE)
+    assert old
     monkeypatch.setattr(compilation, "_TRACED_FOLDER", [str(tmp_path / "traced")])
     out = batching.spread(where_kept, 0.1, range(60))
     in_helpers = {(pid, folder) for pid, folder, _ in out if pid != os.getpid()}
-    assert in_helpers and all(f == str(tmp_path) and p != old.process.pid for p, f in in_helpers)
-    assert old.process.wait(timeout=10) is not None
+    old_pids = {helper.process.pid for helper in old}
+    assert in_helpers and all(f == str(tmp_path) and p not in old_pids for p, f in in_helpers)
+    for helper in old:
+        assert helper.process.wait(timeout=10) is not None

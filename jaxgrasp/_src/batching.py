@@ -18,11 +18,12 @@ import threadpoolctl
 from jaxgrasp._src import compilation, progress
 from jaxgrasp._src.sizes import RESTART_CHUNK
 
+# The cores this process may run on, where the system says (Linux); None elsewhere.
+CORES = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+
 # One thread per core: JAX releases the GIL while an executable runs, and so does Qhull for
 # much of its work, so the cores really work in parallel.
-WORKERS = max(
-    1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-)
+WORKERS = max(1, len(CORES) if CORES else os.cpu_count() or 1)
 
 
 # spread() runs its items on helper processes beside this one from this many items on (fewer
@@ -85,7 +86,8 @@ def thread_map(fn, items):
 
 
 def spread(fn, shared, items, done=lambda: None):
-    """[fn(shared, x) for x in items], on this thread and WORKERS - 1 helper processes.
+    """[fn(shared, x) for x in items], on WORKERS helper processes, each held to a core of its
+    own, and on this thread while none of them is taking items (until the first is ready).
 
     For host loops that hold the GIL most of the time (frictional Algorithms 1 and 2: many small
     NumPy calls, so that two threads ran W5's Algorithm 2 only 1.14 times faster than one). fn
@@ -96,6 +98,15 @@ def spread(fn, shared, items, done=lambda: None):
     thread_map. An item a helper fails is run here, so that its exception is raised as it is.
     done() is called as each item finishes.
 
+    Why a helper per core, each held to it, rather than this thread and one helper fewer: XLA
+    sizes its thread pool by the cores a process may use when its first kernel runs, and splits
+    a kernel's work over them. On the small kernels of these loops, and with two processes
+    sharing two cores, that costs more than it gains: W2's Algorithm 2 (100 restarts, warm
+    helpers) took 1.51-1.60 s as this thread and one helper, 1.12-1.14 s on two helpers held
+    to a core each. A process held to a core only after its first kernel keeps the larger pool,
+    and was slower than not held at all (2.73-2.77 s against 2.48 for the 100 restarts on one
+    process). This process is never held: it is the caller's.
+
     The helpers that worked wait for the next spread() of this process (`_IDLE`), which then
     starts at full speed: a new helper spends 1.5-2 s importing jaxgrasp and Qhull and making
     its kernels before its first item, in every call of a sweep. An idle helper drops the run's
@@ -105,21 +116,32 @@ def spread(fn, shared, items, done=lambda: None):
     if WORKERS == 1 or len(items) < HELPERS_FROM:
         return thread_map(lambda x: (fn(shared, x), done())[0], items)
     results, todo = [None] * len(items), collections.deque(range(len(items)))
-    lock = threading.Lock()
+    lock = threading.Condition()  # notified when todo empties or a helper stops taking items
+    serving = set()  # the helpers taking items now
     with _LOCK:  # those waiting since an earlier run first, then those started ahead
-        helpers = [h for h in _IDLE if h.reusable()][: WORKERS - 1]
-        for helper in set(_IDLE) - set(helpers):
+        waiting = [h for h in _IDLE if h.reusable()][:WORKERS]
+        for helper in set(_IDLE) - set(waiting):
             helper.kill()
         _IDLE.clear()
-        helpers += [_AHEAD.pop() for _ in range(min(len(_AHEAD), WORKERS - 1 - len(helpers)))]
-    helpers += [_Helper() for _ in range(WORKERS - 1 - len(helpers))]
+        helpers = waiting + [_AHEAD.pop() for _ in range(min(len(_AHEAD), WORKERS - len(waiting)))]
+    helpers += _new_helpers(WORKERS - len(helpers), helpers)
     for helper in helpers:
         helper.ready = None
+    # A waiting helper is ready within milliseconds: this thread waits for those before it takes
+    # an item (which could otherwise be the one left running here at the end, or compile a
+    # kernel the helpers have).
+    answered = {helper: threading.Event() for helper in waiting}
 
-    def take(helper=None):  # the next item, or None; a helper must be ready, this thread not
+    def take(helper=None):  # the next item, or None: for a helper once it is ready, for this
+        # thread while none is taking items (they hold every core)
         with lock:
+            if helper is None and serving:
+                return None
             if todo and (helper is None or helper.ready is True):
-                return todo.popleft()
+                i = todo.popleft()
+                if not todo:
+                    lock.notify_all()
+                return i
             return None
 
     def feed(helper):
@@ -130,6 +152,9 @@ def spread(fn, shared, items, done=lambda: None):
                 if helper.ready is not None:  # no longer wanted
                     return
                 helper.ready = True
+                serving.add(helper)
+            if helper in answered:
+                answered[helper].set()
             while (current := take(helper)) is not None:
                 status, value = helper.call(items[current])
                 if status != "ok":
@@ -142,6 +167,12 @@ def spread(fn, shared, items, done=lambda: None):
                     todo.appendleft(current)
                 helper.ready = False  # not kept either
             helper.kill()
+        finally:
+            if helper in answered:
+                answered[helper].set()
+            with lock:
+                serving.discard(helper)
+                lock.notify_all()
 
     threads = [threading.Thread(target=feed, args=(h,), daemon=True) for h in helpers]
     try:
@@ -149,11 +180,16 @@ def spread(fn, shared, items, done=lambda: None):
             thread.start()
         with threadpoolctl.threadpool_limits(limits=1, user_api="blas"):
             while True:
+                for helper in waiting:
+                    answered[helper].wait()
                 while (i := take()) is not None:
                     results[i] = fn(shared, items[i])
                     done()
-                with lock:  # nothing left to take: the helpers not yet started are not needed
-                    for helper in helpers:
+                with lock:  # until nothing is left to take, or no helper is ready to take it
+                    lock.wait_for(lambda: not todo or not serving)
+                    if todo:
+                        continue
+                    for helper in helpers:  # the helpers not yet started are not needed
                         if helper.ready is None:
                             helper.ready = False
                             helper.kill()
@@ -200,10 +236,12 @@ def helpers_ahead(items):
     when the block ends."""
     with _LOCK:
         waiting = sum(helper.reusable() for helper in _IDLE)
-    if WORKERS == 1 or items < HELPERS_FROM or waiting >= WORKERS - 1:
+    if WORKERS == 1 or items < HELPERS_FROM or waiting >= WORKERS:
         yield
         return
-    started = [_Helper().launch() for _ in range(WORKERS - 1 - waiting)]
+    with _LOCK:
+        held = [helper for helper in _IDLE if helper.reusable()]
+    started = [helper.launch() for helper in _new_helpers(WORKERS - waiting, held)]
     with _LOCK:
         _AHEAD.extend(started)
     try:
@@ -216,12 +254,20 @@ def helpers_ahead(items):
                     helper.kill()
 
 
-class _Helper:
-    """A `python -m jaxgrasp._src.helper` process. ready: None while starting, True once it
-    works, False once it is no longer wanted."""
+def _new_helpers(count, others):
+    """`count` new _Helpers, each held to a core that none of `others` (helpers) holds while
+    there are such cores (then to none)."""
+    taken = {helper.core for helper in others}
+    free = [core for core in CORES or [] if core not in taken]
+    return [_Helper(free[i] if i < len(free) else None) for i in range(count)]
 
-    def __init__(self):
-        self.ready, self.process, self.cache = None, None, None
+
+class _Helper:
+    """A `python -m jaxgrasp._src.helper` process, held to `core` (None: not held). ready: None
+    while starting, True once it works, False once it is no longer wanted."""
+
+    def __init__(self, core=None):
+        self.ready, self.process, self.cache, self.core = None, None, None, core
 
     def launch(self):
         """Starts the process, which imports jaxgrasp at once, and returns self."""
@@ -230,7 +276,8 @@ class _Helper:
         # process, which kills it
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
         self.process = subprocess.Popen(
-            [sys.executable, "-P", "-m", "jaxgrasp._src.helper", str(HELPER_IDLE_S)],
+            [sys.executable, "-P", "-m", "jaxgrasp._src.helper", str(HELPER_IDLE_S)]
+            + ([] if self.core is None else [str(self.core)]),
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             env=env,

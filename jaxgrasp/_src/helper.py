@@ -1,13 +1,15 @@
 """A helper process of batching.spread: runs fn(shared, item) on the items its parent sends.
 
-    python -m jaxgrasp._src.helper IDLE_SECONDS
+    python -m jaxgrasp._src.helper IDLE_SECONDS [CORE]
 
 Started by the parent with pipes on stdin and stdout, in a session of its own (a Ctrl-C at the
 terminal reaches the parent, which kills it). Messages are pickles: ("work", fn, shared, cache),
 fn a module-level function and cache the parent's persistent cache folder (or None), answered
 by ("ready", None); then ("item", x), answered by ("ok", fn(shared, x)) or ("error", message);
 ("rest",) drops fn and shared until the next work. It stops at the end of its input (the parent
-has ended) or after IDLE_SECONDS at rest.
+has ended) or after IDLE_SECONDS at rest. With CORE, every thread of the process is held to
+that core before its first kernel, so that XLA makes a thread pool of one (batching.spread
+says why).
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ def main() -> None:
     os.dup2(2, 1)
     protocol_in = sys.stdin.buffer
     idle_seconds = float(sys.argv[1]) if len(sys.argv) > 1 else float("inf")
+    if len(sys.argv) > 2:
+        _hold_to_core(int(sys.argv[2]))
     # At once, as the parent may start this ahead of its work: jaxgrasp, and the Qhull of the
     # hull path, the work helpers do (frictional Algorithms 1 and 2; importing scipy.spatial made
     # the first restart 0.3-0.5 s longer).
@@ -64,6 +68,20 @@ def main() -> None:
                 send(("ok", fn(shared, message[1])))
             except Exception as error:  # the parent raises it
                 send(("error", f"{type(error).__name__}: {error}"))
+
+
+def _hold_to_core(core):
+    """Holds this process's threads, and so those it starts, to one core (where the system
+    allows it: Linux; elsewhere, or for a core it refuses, nothing changes)."""
+    try:
+        threads = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        threads = [0]  # (0: the calling thread)
+    for thread in threads:
+        try:
+            os.sched_setaffinity(thread, {core})
+        except (AttributeError, OSError):
+            return
 
 
 def _leave_when_idle(resting_since, idle_seconds):
