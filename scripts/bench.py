@@ -45,8 +45,8 @@ that everything runs: CI uses it and asserts nothing about time):
 
 Each workload runs in a fresh worker process, so that its peak memory is its own: "peak RSS" is
 the worker's resident-set high-water (resource.getrusage ru_maxrss) when the jaxgrasp timings
-end, before any reference runs (frictional Algorithm 2 from 32 restarts on also runs a helper
-process, batching.spread, whose memory is its own and not counted here); "ref peak" is the
+end, before any reference runs (frictional Algorithms 1 and 2 from 32 restarts on run on helper
+processes, batching.spread, whose memory is their own and not counted here); "ref peak" is the
 tracemalloc peak (Python and NumPy allocations, not Qhull's own) of the reference's first
 restart. "compile s" is res.timing["compile_s"] of the
 first call (for jg.quality, which reports none: the first call's excess over the median);

@@ -245,7 +245,7 @@ def test_no_helper_is_kept_after_an_error(two_workers):
 
 def test_a_kept_helper_serves_only_runs_with_its_cache(two_workers, tmp_path, monkeypatch):
     """A helper keeps the persistent cache it was first given: a run with another cache (here:
-    one turned on after it) gets a new helper, with that cache, and the old one is ended."""
+    one turned on after it) gets new helpers, with that cache, and the old ones are ended."""
     batching.spread(where_kept, 0.1, range(60))  # the helpers start in about 2 s
     old = list(batching._IDLE)
     assert old
