@@ -50,7 +50,7 @@ import jaxgrasp as jg
 from jaxgrasp._src import alg2_hull
 from jaxgrasp._src.contact import object_wrenches
 
-# (label, the alg2_hull attribute timed); the polygon kernel runs inside the bound directions,
+# (label, the alg2_hull attribute timed); the polygon loop runs inside the bound directions,
 # and the two kinds of bound kernel call are told apart by the table's dtype
 FIRST_PASS, EXACT_BLOCKS = "bound kernels: float32 first pass", "bound kernels: exact blocks"
 PARTS = [
@@ -60,7 +60,7 @@ PARTS = [
     ("grasp hulls (Qhull)", "quality_hull"),
     ("polar walks", "short_direction"),
     ("bound directions", "_directions"),
-    ("  of which the polygon kernel", "three_contact_facets"),
+    ("  of which the polygon loop", "three_contact_facets"),
     ("rests' supports", "_rest_support"),
     ("closest facet", "closest_facet"),
 ]
