@@ -47,7 +47,7 @@ from jaxgrasp._src.tolerances import RANK_RTOL
 # o + cos θ a + sin θ b fitted to its polygon: rounding, not a polygon of another form.
 FIT_RTOL = 1e-12
 
-# Cone edges up to which the kernel is used: its m^3 + 6m^2 + 3 candidates took 0.021, 0.051,
+# Cone edges up to which the loop is used: its m^3 + 6m^2 + 3 candidates took 0.021, 0.051,
 # 0.13, 0.29 and 0.96 ms a set with 4, 8, 12, 16 and 24 edges, Qhull 0.065, 0.45, 1.3, 2.7 and
 # 8.4 ms (the knight's wrenches, three sets a call; session 27's quick sitting).
 MAX_EDGES = 24
@@ -116,7 +116,8 @@ def _candidate_facets(q, u, s, vt, vectors, columns, touched, edges):
     For each set: N's rows (u's last three columns) and L^+ (from the first six), each free
     direction's column of N^T z and part of n, then per candidate its 3x3 system by Cramer's
     rule, the edges' signs, and its support over the wrenches, which stops at the first wrench
-    outside (most candidates that pass the signs are not facets)."""
+    outside. A candidate whose system is singular (|det| at most RANK_RTOL of the set's largest,
+    as the XLA kernel before it had it) is none."""
     sets, m = q.shape[0], q.shape[2]
     V, K = vectors.shape[0], columns.shape[1]
     normals = np.zeros((sets, K, 6))
@@ -162,10 +163,11 @@ def _candidate_facets(q, u, s, vt, vectors, columns, touched, edges):
                     + touched[e, 1] * null[1, 0, j]
                     + touched[e, 2] * null[2, 0, j]
                 )
-            a, b, c = system[columns[0, e]], system[columns[1, e]], system[columns[2, e]]
-            t0 = _det(rhs, b, c) / det[e]
-            t1 = _det(a, rhs, c) / det[e]
-            t2 = _det(a, b, rhs) / det[e]
+            col_a, col_b = system[columns[0, e]], system[columns[1, e]]
+            col_c = system[columns[2, e]]
+            t0 = _det(rhs, col_b, col_c) / det[e]
+            t1 = _det(col_a, rhs, col_c) / det[e]
+            t2 = _det(col_a, col_b, rhs) / det[e]
             # an edge's parameter above 0 puts its polygon's other vertices outside (for a
             # convex polygon in counter-clockwise order, g_l·(g_e x g_e+1) > 0 for every
             # other vertex l)
@@ -222,7 +224,8 @@ def three_contact_facets(wrenches):
     fits = np.abs(g @ planes - q).reshape(len(q), -1).max(axis=1) <= FIT_RTOL * scale
     u, s, vt = np.linalg.svd(planes.reshape(-1, 9, 6))
     fits &= s[:, -1] > RANK_RTOL * s[:, 0]  # the wrenches span R^6
-    s = np.where(fits[:, None], s, 1.0)  # (a set that fails is not solved for)
+    s = np.where(fits[:, None], s, 1.0)  # a set that fails is enumerated without dividing by 0,
+    # and dropped
     n, facet = _candidate_facets(q, u, s, vt, vectors, columns, touched, edges)
     # (a hull in R^6 has at least seven facets: fewer found would be a case this misses)
     return [n[r][facet[r]] if fits[r] and facet[r].sum() > 6 else None for r in range(len(n))]

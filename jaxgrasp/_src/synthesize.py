@@ -65,10 +65,9 @@ def synthesize(
     start = time.perf_counter()
     compiled_before = compilation.compile_seconds()
     # Seven fingers' Algorithm 2 and quality kernels load beside Algorithm 1, where it can find
-    # a grasp at all, and four frictional fingers' rest-hull kernel always; frictional
-    # Algorithms 1 and 2 run on helper processes too, started now (Algorithm 1 takes them as
-    # soon as they are up).
-    if not model.simplex or fc_possible_cached(obj, model):
+    # a grasp at all; frictional Algorithms 1 and 2 run on helper processes, started now
+    # (Algorithm 1 takes them as soon as they are up).
+    if model.simplex and fc_possible_cached(obj, model):
         alg2.prefetch(obj, model, strategy, max_iter_opt)
     with batching.helpers_ahead(0 if model.simplex else restarts):
         with bar("Algorithm 1", restarts, progress):
