@@ -273,12 +273,11 @@ def _simplex_inputs(table, blocks):
 @compilation.x64
 def prefetch(obj: GraspObject, model: ContactModel, strategy: str, max_iter: int) -> None:
     """Starts loading the kernels that optimize(obj, model, ..., strategy=strategy,
-    max_iter=max_iter) will run, in the background (compilation.prefetch): seven frictionless
-    fingers' Algorithm 2 and qualities (one kernel each); nothing for frictional models (the bound
-    kernels' shapes depend on the run). synthesize calls it before Algorithm 1, beside which
-    their loading (0.3-0.5 s from the persistent cache) runs."""
-    if not model.simplex:
-        return  # frictional Algorithm 2's compiled loops (numba) load on its first call
+    max_iter=max_iter) will run for a frictionless (simplex) model, in the background
+    (compilation.prefetch): seven fingers' Algorithm 2 and qualities (one kernel each).
+    synthesize calls it before Algorithm 1, beside which their loading (0.3-0.5 s from the
+    persistent cache) runs. (Frictional models have nothing to load ahead: their bound kernels'
+    shapes depend on the run, and their compiled loops (numba) load on first use.)"""
     table = object_wrenches(obj, model)
     inputs = _simplex_inputs(table, _swap_blocks(obj, table))
     inputs = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), inputs)

@@ -102,7 +102,7 @@ def spread(fn, shared, items, done=lambda: None):
     sizes its thread pool by the cores a process may use when its first kernel runs, and splits
     a kernel's work over them. On the small kernels of these loops, and with two processes
     sharing two cores, that costs more than it gains: W2's Algorithm 2 (100 restarts, warm
-    helpers) took 1.51-1.60 s as this thread and one helper, 1.12-1.14 s on two helpers held
+    helpers) took 1.51-1.79 s as this thread and one helper, 1.12-1.14 s on two helpers held
     to a core each. A process held to a core only after its first kernel keeps the larger pool,
     and was slower than not held at all (2.73-2.77 s against 2.48 for the 100 restarts on one
     process). This process is never held: it is the caller's.
@@ -178,10 +178,10 @@ def spread(fn, shared, items, done=lambda: None):
     try:
         for thread in threads:
             thread.start()
+        for helper in waiting:
+            answered[helper].wait()
         with threadpoolctl.threadpool_limits(limits=1, user_api="blas"):
             while True:
-                for helper in waiting:
-                    answered[helper].wait()
                 while (i := take()) is not None:
                     results[i] = fn(shared, items[i])
                     done()
@@ -235,13 +235,11 @@ def helpers_ahead(items):
     1 runs here alone until they are up, then with them); those no spread() has taken are killed
     when the block ends."""
     with _LOCK:
-        waiting = sum(helper.reusable() for helper in _IDLE)
-    if WORKERS == 1 or items < HELPERS_FROM or waiting >= WORKERS:
+        waiting = [helper for helper in _IDLE if helper.reusable()]
+    if WORKERS == 1 or items < HELPERS_FROM or len(waiting) >= WORKERS:
         yield
         return
-    with _LOCK:
-        held = [helper for helper in _IDLE if helper.reusable()]
-    started = [helper.launch() for helper in _new_helpers(WORKERS - waiting, held)]
+    started = [helper.launch() for helper in _new_helpers(WORKERS - len(waiting), waiting)]
     with _LOCK:
         _AHEAD.extend(started)
     try:
