@@ -50,12 +50,11 @@ import jaxgrasp as jg
 from jaxgrasp._src import alg2_hull
 from jaxgrasp._src.contact import object_wrenches
 
-# (label, the alg2_hull attribute timed); the polygon loop runs inside the bound directions,
-# and the two kinds of bound kernel call are told apart by the table's dtype
+# (label, the alg2_hull attribute timed); the polygon loop runs inside the bound directions
 FIRST_PASS, EXACT_BLOCKS = "bound kernels: float32 first pass", "bound kernels: exact blocks"
 PARTS = [
-    (FIRST_PASS, "_kernel_bounds"),
-    (EXACT_BLOCKS, None),
+    (FIRST_PASS, "_first_pass"),
+    (EXACT_BLOCKS, "_kernel_bounds"),
     ("deciding directions (their kernel)", "_deciding_directions"),
     ("grasp hulls (Qhull)", "quality_hull"),
     ("polar walks", "short_direction"),
@@ -105,8 +104,7 @@ def main():
 
     seconds, calls, outcomes = collections.Counter(), collections.Counter(), collections.Counter()
     for label, name in PARTS:
-        if name is not None:
-            _time(name, _bound_kind if name == "_kernel_bounds" else label, seconds, calls)
+        _time(name, label, seconds, calls)
     walk = alg2_hull.short_direction
 
     def counted_walk(*a, **k):
@@ -171,14 +169,8 @@ def _perf_sampling(control):
         os.close(control)
 
 
-def _bound_kind(table_j, *_):
-    """The label of a bound kernel call: exact blocks run on the float64 table."""
-    return EXACT_BLOCKS if table_j.dtype == np.float64 else FIRST_PASS
-
-
 def _time(name, label, seconds, calls):
-    """Replaces alg2_hull.<name> by a wrapper that adds its wall time and calls under label (a
-    string, or a function of the call's arguments that returns one)."""
+    """Replaces alg2_hull.<name> by a wrapper that adds its wall time and calls under label."""
     function = getattr(alg2_hull, name)
 
     @functools.wraps(function)
@@ -187,9 +179,8 @@ def _time(name, label, seconds, calls):
         try:
             return function(*args, **kwargs)
         finally:
-            key = label(*args) if callable(label) else label
-            seconds[key] += time.perf_counter() - start
-            calls[key] += 1
+            seconds[label] += time.perf_counter() - start
+            calls[label] += 1
 
     setattr(alg2_hull, name, timed)
 

@@ -915,3 +915,25 @@ def test_a_kernel_jax_export_cannot_name_still_runs(tmp_path, monkeypatch):
     out = compilation.run(kernel, jnp.arange(5.0))
     assert isinstance(out, Pair) and (float(out.low), float(out.high)) == (0.0, 4.0)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_first_pass_gives_the_exact_kernels_bounds_bit_for_bit(knight):
+    """The first pass's kernel (a few directions, one call for any number of candidates) gives
+    the same float32 bounds as the exact blocks' kernel on the same directions, bit for bit,
+    over more candidates than one call of that kernel takes (so over its padding to the next
+    power of two, and theirs to BOUND_CALL), and NumPy's to float32 rounding."""
+    from jaxgrasp._src.sizes import BOUND_CALL, BOUND_FIRST_PASS
+
+    table, tables, grasp, _, facet_contacts, directions, rest = _first_iteration(
+        knight, 4, 0.2, seed=7
+    )
+    rng = np.random.default_rng(1)
+    candidates = rng.integers(0, knight.n_points, BOUND_CALL + 300)
+    pick = rng.choice(len(directions), BOUND_FIRST_PASS, replace=False)
+    with jax.enable_x64(True):
+        got = alg2_hull._first_pass(tables.fast, candidates, directions[pick], rest[:, pick], 4)
+        want = alg2_hull._kernel_bounds(tables.fast, candidates, directions[pick], rest[:, pick], 4)
+    assert got.shape == (len(candidates), len(facet_contacts)) and got.dtype == np.float64
+    assert np.array_equal(got, want)
+    reference = _support_bound(table[grasp], table[candidates], facet_contacts, directions[pick])
+    np.testing.assert_allclose(got, reference, rtol=0, atol=tables.margin)

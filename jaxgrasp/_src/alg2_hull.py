@@ -294,6 +294,39 @@ def _kernel_bounds(table_j, candidates, directions, rest, fingers):
 
 
 @jax.jit
+def _first_pass_kernel(table, candidates, directions, rest, blocks):
+    """(C, J) min_u max(rest_j(u), h_c(u)) over a few (K, 6) directions, every one real: one
+    product a block of BOUND_BLOCK candidates (the first `blocks` of them), with no chunks of
+    directions to skip, as every candidate's bound is wanted. The same numbers as
+    _bounds_kernel's on the same directions, in any order (a minimum of the same products)."""
+
+    def block(b, out):
+        wrenches = table[jax.lax.dynamic_slice_in_dim(candidates, b * BOUND_BLOCK, BOUND_BLOCK)]
+        support = jnp.max(jnp.einsum("cmk,uk->cmu", wrenches, directions), axis=1)  # (B, K)
+        low = jnp.min(jnp.maximum(rest[None], support[:, None]), axis=-1)
+        return jax.lax.dynamic_update_slice_in_dim(out, low, b * BOUND_BLOCK, axis=0)
+
+    out = jnp.full((len(candidates), rest.shape[0]), jnp.inf, table.dtype)
+    return jax.lax.fori_loop(0, blocks, block, out)
+
+
+def _first_pass(table_j, candidates, directions, rest, fingers):
+    """_first_pass_kernel over any number of candidates, (C, J) as NumPy float64, in the
+    table's precision: one call, its candidates padded by repetition to the next power of two
+    (at least BOUND_CALL) and J to the number of fingers. On the YCB drill's ~8,000 candidates
+    and 64 directions, 0.74 ms a call against 0.85 for _kernel_bounds (two calls of
+    BOUND_CALL, the directions padded to BOUND_DIRECTIONS and looped over in chunks), the
+    same bounds bit for bit (session 28, the first passes of 6 W6 restarts, one core)."""
+    rest = np.asarray(rest, dtype=table_j.dtype)
+    rest_padded = rest[np.arange(fingers) % len(rest)]
+    call = max(BOUND_CALL, bucket(len(candidates)))
+    blocks = np.int32(-(-len(candidates) // BOUND_BLOCK))
+    args = (np.resize(candidates, call), directions.astype(table_j.dtype), rest_padded, blocks)
+    out = np.asarray(compilation.run(_first_pass_kernel, table_j, *args))
+    return out[: len(candidates), : len(rest)].astype(float)
+
+
+@jax.jit
 def _deciding_kernel(table, pick, directions, rest, count):
     """(S, J) for each sampled point and column, the direction that gives its bound: the argmin
     over u of max(rest_j(u), h_c(u)), the first where several do (pick: (S,) point indices),
@@ -362,7 +395,7 @@ def candidate_bounds(
     on it, so cheap passes over a few put most candidates at or below threshold: with three
     fingers, each column's PREFILTER_DIRECTIONS of least rest support (the rests' ±u0 among
     them) in NumPy for every candidate; then, where enough candidates and directions are left,
-    BOUND_FIRST_PASS deciding directions (`_deciding_directions`) in the kernel, in float32
+    BOUND_FIRST_PASS deciding directions (`_deciding_directions`) in `_first_pass`, in float32
     with DeviceTables' margin (three fingers have about 200 directions: that pass cuts the
     blocks of exact bounds the search makes from 7.1 to 2.8 an iteration on the knight). The
     exact bounds of the rest are computed only as the search reaches them (`in_bound_order`):
@@ -404,7 +437,10 @@ def candidate_bounds(
         deciding = _deciding_directions(
             tables, candidates, rows, directions, rest, len(own), BOUND_FIRST_PASS, order
         )
-        fast = over(deciding, tables.fast)(rows) + tables.margin
+        fast = _first_pass(
+            tables.fast, candidates[rows], directions[deciding], rest[:, deciding], len(own)
+        )
+        fast += tables.margin
         if bounds is None:  # rows is every candidate (no (C, J) copy: 2.3 % of a W6 iteration)
             bounds = fast
         else:
