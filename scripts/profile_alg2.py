@@ -7,7 +7,7 @@ Runs the hull path of Algorithm 2 (`jaxgrasp._src.alg2_hull.hull_optimize`, what
 `jg.optimize` runs for frictional models) from Algorithm 1's grasps of a workload (paired.py's:
 bench.py's W2, W5 and W6, seed 0), one restart after another on one thread (BLAS limited to one
 thread; with --core, the process pinned to that core), after one restart as a warm-up that
-compiles the kernels. Its parts are timed by wrapping the functions that do them (a few
+loads the compiled loops. Its parts are timed by wrapping the functions that do them (a few
 microseconds a call of wrapping included), in wall time: pin the process (--core) so that it
 is the CPU time of one core.
 
@@ -51,11 +51,11 @@ from jaxgrasp._src import alg2_hull
 from jaxgrasp._src.contact import object_wrenches
 
 # (label, the alg2_hull attribute timed); the polygon loop runs inside the bound directions
-FIRST_PASS, EXACT_BLOCKS = "bound kernels: float32 first pass", "bound kernels: exact blocks"
+FIRST_PASS, EXACT_BLOCKS = "bounds: float32 first pass", "bounds: exact blocks"
 PARTS = [
     (FIRST_PASS, "_first_pass"),
-    (EXACT_BLOCKS, "_kernel_bounds"),
-    ("deciding directions (their kernel)", "_deciding_directions"),
+    (EXACT_BLOCKS, "_exact_bounds"),
+    ("deciding directions", "_deciding_directions"),
     ("grasp hulls (Qhull)", "quality_hull"),
     ("polar walks", "short_direction"),
     ("bound directions", "_directions"),
@@ -116,8 +116,8 @@ def main():
     first = args.strategy == "first"
     with jax.enable_x64(True), threadpoolctl.threadpool_limits(1):
         table = np.asarray(object_wrenches(obj, model))
-        tables = alg2_hull.device_tables(table)
-        alg2_hull.hull_optimize(table, grasps[0], first, 200, tables)  # compiles the kernels
+        tables = alg2_hull.bound_tables(table)
+        alg2_hull.hull_optimize(table, grasps[0], first, 200, tables)  # loads the loops
         for counter in (seconds, calls, outcomes):
             counter.clear()
         with _perf_sampling(control):

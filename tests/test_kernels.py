@@ -15,11 +15,11 @@ import pytest
 from reference import ref_quality
 
 import jaxgrasp as jg
-from jaxgrasp._src import alg2, alg2_hull, swap_blocks
+from jaxgrasp._src import alg2, alg2_hull, bound_loops, swap_blocks
 from jaxgrasp._src.contact import object_wrenches
 from jaxgrasp._src.hull import closest_facet, hull
 from jaxgrasp._src.quality import simplex_facets
-from jaxgrasp._src.sizes import BOUND_BLOCK, BOUND_CHUNK, DECIDING_SAMPLE
+from jaxgrasp._src.sizes import DECIDING_SAMPLE
 from jaxgrasp._src.tolerances import CLASSIFY_TOL, IMPROVE_RTOL, TIE_RTOL
 
 
@@ -340,7 +340,7 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(
     rng = np.random.default_rng(1)
     narrowed = 0
     with jax.enable_x64(True):
-        tables = alg2_hull.device_tables(table)
+        tables = alg2_hull.bound_tables(table)
         for grasp in grasps:
             current = hull(table[grasp].reshape(-1, 6))
             quality = -np.max(current.equations[:, -1])
@@ -371,11 +371,11 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(
                 # the directions its own ceilings need: the lower the block, the fewer.
                 by_ceiling = rows[np.argsort(-np.max(ceilings, axis=1), kind="stable")]
                 used = []
-                kernel = alg2_hull._kernel_bounds
+                kernel = alg2_hull._exact_bounds
                 with monkeypatch.context() as m:
                     m.setattr(
                         alg2_hull,
-                        "_kernel_bounds",
+                        "_exact_bounds",
                         lambda t, c, d, *a, **k: used.append(len(d)) or kernel(t, c, d, *a, **k),
                     )
                     for block in (by_ceiling[:16], by_ceiling[-16:], by_ceiling[::5]):
@@ -402,12 +402,12 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(
 
 def _first_iteration(obj, fingers, mu, seed):
     """What frictional Algorithm 2's first iteration from one initial grasp works with: the
-    wrench table, its DeviceTables, the grasp, F_Q's plane and contacts, the bound directions
+    wrench table, its BoundTables, the grasp, F_Q's plane and contacts, the bound directions
     and their rest supports."""
     model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
     with jax.enable_x64(True):
         table = object_wrenches(obj, model)
-        tables = alg2_hull.device_tables(table)
+        tables = alg2_hull.bound_tables(table)
         grasp = jg.find_fc_grasps(obj, model, restarts=1, seed=seed).grasps[0]
         current = hull(table[grasp].reshape(-1, 6))
         plane, facet_contacts = closest_facet(current, model.cone_edges)
@@ -418,22 +418,20 @@ def _first_iteration(obj, fingers, mu, seed):
 
 @pytest.mark.parametrize("fingers,mu", [(4, 0.2), (3, 0.5)])
 def test_deciding_directions_are_where_the_samples_bounds_are_reached(knight, fingers, mu):
-    """The float32 kernel's argmins: for each sampled candidate and column, a direction where
+    """The float32 loop's argmins: for each sampled candidate and column, a direction where
     max(rest_j(u), h_c(u)) is the minimum over all directions, to float32 rounding (a NumPy
-    float64 reference); the directions chosen are the most frequent of them, and no padded
-    copy of a direction or column is counted."""
+    float64 reference); the directions chosen are the most frequent of them."""
     table, tables, grasp, plane, facet_contacts, directions, rest = _first_iteration(
         knight, fingers, mu, seed=5
     )
     with jax.enable_x64(True):
         candidates = np.flatnonzero(np.max(table @ plane[:6] + plane[6], axis=1) > CLASSIFY_TOL)
         candidates = np.setdiff1d(candidates, grasp)
-        assert len(directions) & (len(directions) - 1)  # padded: the copies must not count
         rows = np.arange(len(candidates))
         count = 16
         order = np.argsort(np.min(rest, axis=0), kind="stable")  # as candidate_bounds has it
         chosen = alg2_hull._deciding_directions(
-            tables, candidates, rows, directions, rest, fingers, count, order
+            tables, candidates, rows, directions, rest, count, order
         )
     pick = candidates[rows[np.linspace(0, len(rows) - 1, DECIDING_SAMPLE).astype(np.int64)]]
     h_c = np.max(np.einsum("smk,uk->smu", table[pick], directions), axis=1)
@@ -453,69 +451,75 @@ def test_deciding_directions_are_where_the_samples_bounds_are_reached(knight, fi
     assert must[chosen].sum() > must[left_out].sum()
 
 
-def test_padding_repeats_as_np_resize_does():
-    """The kernels' arguments are padded by repetition: the directions to BOUND_DIRECTIONS (or
-    the next power of two), the rest supports' columns with them and their rows to the number
-    of fingers, exactly as np.resize repeats them; and bucket is the next power of two."""
-    from jaxgrasp._src.sizes import BOUND_DIRECTIONS, bucket
+def test_bucket_is_the_next_power_of_two():
+    from jaxgrasp._src.sizes import bucket
 
     for n in [0, 1, 2, 3, 4, 5, 127, 128, 129, 2047, 2048, 2049, 70000]:
         assert bucket(n) == 2 ** int(np.ceil(np.log2(max(n, 1))))
-    rng = np.random.default_rng(0)
-    for count, columns, fingers in [(1, 1, 3), (7, 2, 3), (500, 4, 4), (2048, 3, 4), (2049, 4, 4)]:
-        directions, rest = rng.normal(size=(count, 6)), rng.random((columns, count))
-        size = max(BOUND_DIRECTIONS, 2 ** int(np.ceil(np.log2(count))))
-        for dtype in (np.float64, np.float32):
-            padded, rest_padded = alg2_hull._padded(directions, rest, fingers, dtype)
-            want = np.resize(directions, (size, 6)).astype(dtype)
-            want_rest = np.resize(np.resize(rest.T, (size, columns)).T, (fingers, size))
-            assert padded.dtype == rest_padded.dtype == dtype
-            assert np.array_equal(padded, want)
-            assert np.array_equal(rest_padded, want_rest.astype(dtype))
 
 
 @pytest.mark.parametrize("fingers,mu", [(4, 0.2), (3, 0.5)])
-def test_bound_kernel_skips_no_chunk_that_holds_a_minimum(knight, fingers, mu):
-    """The bound kernel skips a chunk of directions where no bound of the block so far is above
-    the chunk's least rest support in its column. With the directions in ascending order of
-    their least rest support (as the exact blocks get them) it skips many; the bounds are the
-    minima over every direction all the same: those of the kernel on the directions in their
-    own and in reverse order, bit for bit, and NumPy's."""
+def test_bound_loop_stops_no_block_that_can_still_be_lowered(knight, fingers, mu):
+    """The bound loop stops a block of candidates at a check where no bound of the block is
+    above the direction's least rest support. With the directions in ascending order of their
+    least rest support (as the exact blocks get them) it stops many early; the bounds are the
+    minima over every direction all the same: those of the loop on the directions in their own
+    and in reverse order (where it never stops), bit for bit, and NumPy's."""
     table, tables, grasp, _, facet_contacts, directions, rest = _first_iteration(
         knight, fingers, mu, seed=7
     )
-    with jax.enable_x64(True):
-        candidates = np.random.default_rng(0).choice(knight.n_points, 300, replace=False)
-        order = np.argsort(np.min(rest, axis=0), kind="stable")
-        got = {}
+    candidates = np.random.default_rng(0).choice(knight.n_points, 300, replace=False)
+    order = np.argsort(np.min(rest, axis=0), kind="stable")
+    got = {
+        name: alg2_hull._exact_bounds(tables.exact, candidates, directions[o], rest[:, o])
         for name, o in [
             ("ascending", order),
             ("given", np.arange(len(order))),
             ("reverse", order[::-1]),
-        ]:
-            got[name] = alg2_hull._kernel_bounds(
-                tables.exact, candidates, directions[o], rest[:, o], fingers
-            )
+        ]
+    }
     want = _support_bound(table[grasp], table[candidates], facet_contacts, directions)
     np.testing.assert_allclose(got["ascending"], want, rtol=1e-12, atol=1e-15)
     assert np.array_equal(got["ascending"], got["given"])
     assert np.array_equal(got["ascending"], got["reverse"])
-    # the rule, replayed in NumPy on the ascending order, skips chunks here
+    # the rule, replayed in NumPy on the ascending order, stops blocks early here
+    least = np.min(rest[:, order], axis=0)
     values = np.maximum(
         rest[None, :, order], np.max(table[candidates] @ directions[order].T, 1)[:, None]
     )
-    skipped = 0
-    for b in range(0, len(candidates), BOUND_BLOCK):
-        low = np.full((len(candidates[b : b + BOUND_BLOCK]), len(rest)), np.inf)
-        for i in range(0, len(order), BOUND_CHUNK):
-            if np.any(low > np.min(rest[:, order[i : i + BOUND_CHUNK]], axis=1)):
-                low = np.minimum(
-                    low, np.min(values[b : b + BOUND_BLOCK, :, i : i + BOUND_CHUNK], -1)
-                )
-            else:
-                skipped += 1
-        assert np.array_equal(low, np.min(values[b : b + BOUND_BLOCK], axis=-1))
-    assert skipped > 0
+    stopped = 0
+    for b in range(0, len(candidates), bound_loops.LANES):
+        block = values[b : b + bound_loops.LANES]
+        for u in range(0, len(order), bound_loops.CHECK_EVERY):
+            if least[u] >= np.max(np.min(block[:, :, :u], axis=-1, initial=np.inf)):
+                stopped += 1
+                # what it leaves out cannot lower a bound
+                assert np.all(np.min(block[:, :, u:], axis=-1) >= np.min(block, axis=-1))
+                break
+    assert stopped > 0
+
+
+def test_deciding_loop_gives_the_first_direction_of_least_value(knight):
+    """bound_loops.deciding: for each point and column, the first direction (in the order
+    given) where max(rest_j(u), h_c(u)) is least, stopping early in ascending order of the
+    least rest support or not; against NumPy in float64, where a direction whose value is
+    within 1e-12 of the least is taken as a tie."""
+    table, tables, grasp, _, facet_contacts, directions, rest = _first_iteration(
+        knight, 4, 0.2, seed=5
+    )
+    points = np.random.default_rng(2).choice(knight.n_points, 150, replace=False)
+    values = np.maximum(rest[None], np.max(table[points] @ directions.T, 1)[:, None])
+    for order in (np.argsort(np.min(rest, axis=0), kind="stable"), np.arange(len(directions))):
+        ordered, rest_ordered, least = alg2_hull._in_precision(
+            tables.exact, directions[order], rest[:, order]
+        )
+        where = bound_loops.deciding(tables.exact, points, ordered, rest_ordered, least)
+        v = values[:, :, order]
+        low = np.min(v, axis=-1, keepdims=True)
+        first = np.argmax(v <= low + 1e-12, axis=-1)  # the first within a tie of the least
+        assert where.shape == (len(points), len(facet_contacts))
+        assert np.all(np.take_along_axis(v, where[..., None], -1) <= low + 1e-12)
+        assert np.mean(where == first) > 0.99
 
 
 @pytest.mark.parametrize("edges", [4, 8])
@@ -917,23 +921,19 @@ def test_a_kernel_jax_export_cannot_name_still_runs(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_first_pass_gives_the_exact_kernels_bounds_bit_for_bit(knight):
-    """The first pass's kernel (a few directions, one call for any number of candidates) gives
-    the same float32 bounds as the exact blocks' kernel on the same directions, bit for bit,
-    over more candidates than one call of that kernel takes (so over its padding to the next
-    power of two, and theirs to BOUND_CALL), and NumPy's to float32 rounding."""
-    from jaxgrasp._src.sizes import BOUND_CALL, BOUND_FIRST_PASS
+def test_first_pass_bounds_are_float64_bounds_to_the_margin(knight):
+    """The first pass's float32 bounds over a few directions are NumPy's float64 ones to
+    BoundTables' margin, for a number of candidates that leaves the last block of lanes part
+    full."""
+    from jaxgrasp._src.sizes import BOUND_FIRST_PASS
 
     table, tables, grasp, _, facet_contacts, directions, rest = _first_iteration(
         knight, 4, 0.2, seed=7
     )
     rng = np.random.default_rng(1)
-    candidates = rng.integers(0, knight.n_points, BOUND_CALL + 300)
+    candidates = rng.integers(0, knight.n_points, 5 * bound_loops.LANES + 7)
     pick = rng.choice(len(directions), BOUND_FIRST_PASS, replace=False)
-    with jax.enable_x64(True):
-        got = alg2_hull._first_pass(tables.fast, candidates, directions[pick], rest[:, pick], 4)
-        want = alg2_hull._kernel_bounds(tables.fast, candidates, directions[pick], rest[:, pick], 4)
+    got = alg2_hull._first_pass(tables.fast, candidates, directions[pick], rest[:, pick])
     assert got.shape == (len(candidates), len(facet_contacts)) and got.dtype == np.float64
-    assert np.array_equal(got, want)
     reference = _support_bound(table[grasp], table[candidates], facet_contacts, directions[pick])
-    np.testing.assert_allclose(got, reference, rtol=0, atol=tables.margin)
+    np.testing.assert_allclose(got, reference, rtol=0, atol=tables.margin / 10)

@@ -311,9 +311,9 @@ def _swap_blocks(obj, table):
 def _hull_restarts(table, grasps, first, max_iter):
     """Every other model: one host loop per restart (Qhull with support bounds), on every core
     (helper processes for many restarts: the loops hold the GIL most of the time)."""
-    from jaxgrasp._src.alg2_hull import device_tables
+    from jaxgrasp._src.alg2_hull import bound_tables
 
-    _TABLES[:] = [table, device_tables(table)]  # for this process's threads; helpers make theirs
+    _TABLES[:] = [table, bound_tables(table)]  # for this process's threads; helpers make theirs
     try:
         runs = batching.spread(
             _hull_restart, (table, first, max_iter), grasps, lambda: progress.report(1)
@@ -323,17 +323,17 @@ def _hull_restarts(table, grasps, first, max_iter):
     return np.array([grasp for grasp, _ in runs]), [history for _, history in runs]
 
 
-_TABLES = [None, None]  # (table, its device_tables) of the run in progress
+_TABLES = [None, None]  # (table, its bound_tables) of the run in progress
 
 
 def _hull_restart(shared, grasp):
     """One restart of the hull path; shared = (table, first, max_iter)."""
-    from jaxgrasp._src.alg2_hull import device_tables, hull_optimize
+    from jaxgrasp._src.alg2_hull import bound_tables, hull_optimize
 
     table, first, max_iter = shared
     with jax.enable_x64(True):
         if _TABLES[0] is not table:  # a helper process: its first restart makes them
-            _TABLES[:] = [table, device_tables(table)]
+            _TABLES[:] = [table, bound_tables(table)]
         return hull_optimize(table, grasp, first, max_iter, _TABLES[1])
 
 

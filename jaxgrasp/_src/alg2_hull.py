@@ -1,17 +1,16 @@
 """Algorithm 2 for hulls that are not simplices: frictional contacts, or more than seven.
 
-A candidate (replace contact j of F_Q by point c) changes m wrenches at once, so its hull must
-be recomputed. A cheap bound prunes most of them: the largest ball of CH(W) fits under every
+A candidate (replace contact j of F_Q by point c) changes m wrenches at once, so its hull must be
+recomputed. A cheap bound prunes most of them: the largest ball of CH(W) fits under every
 supporting hyperplane, so Q(W) <= h_W(u) = max_{w in W} u·w for any unit u. With each point's
-support on about 1,000 directions computed in a jitted kernel, a candidate's bound is
-min_u max(h_rest_j(u), h_c(u)). Candidates are tried in order of their bound, and Qhull runs only
-while a bound can still beat the best exact quality found. Bounds over a few dozen directions
+support on about 1,000 directions computed in compiled loops (`bound_loops`), a candidate's bound
+is min_u max(h_rest_j(u), h_c(u)). Candidates are tried in order of their bound, and Qhull runs
+only while a bound can still beat the best exact quality found. Bounds over a few dozen directions
 first rule out most candidates, and the full bound of the others is computed only as the search
-reaches them. Most candidates tried lose, and most of those are proved to lose without a hull,
-by a direction whose support is below the best quality (`polar_ascent`). The facets of each
-losing candidate near the origin, or that direction, tighten the bounds of the next ones
-(cutting planes), and the latest of them start the next iteration's; none of this changes a
-swap taken.
+reaches them. Most candidates tried lose, and most of those are proved to lose without a hull, by a
+direction whose support is below the best quality (`polar_ascent`). The facets of each losing
+candidate near the origin, or that direction, tighten the bounds of the next ones (cutting planes),
+and the latest of them start the next iteration's; none of this changes a swap taken.
 
 Three fingers are special: the two contacts left when one is replaced span only a hyperplane H0
 of wrench space, where their support is 0 along both normals ±u0, so a candidate must straddle
@@ -24,20 +23,15 @@ import heapq
 import itertools
 import typing
 
-import jax
-import jax.numpy as jnp
 import numba
 import numpy as np
 
-from jaxgrasp._src import compilation, polygon_facets, support_loops
+from jaxgrasp._src import bound_loops, polygon_facets, support_loops
 from jaxgrasp._src.hull import ball_radius, closest_facet, estimate_hull, quality_hull
 from jaxgrasp._src.polar_ascent import short_direction
 from jaxgrasp._src.polygon_facets import three_contact_facets
 from jaxgrasp._src.sizes import (
     BOUND_BLOCK,
-    BOUND_CALL,
-    BOUND_CHUNK,
-    BOUND_DIRECTIONS,
     BOUND_FIRST_PASS,
     CARRIED_CUTS,
     CUT_BLOCK,
@@ -45,7 +39,6 @@ from jaxgrasp._src.sizes import (
     DECIDING_SAMPLE,
     PREFILTER_DIRECTIONS,
     WALK_STARTS,
-    bucket,
 )
 from jaxgrasp._src.tolerances import (
     BOUND_SLACK,
@@ -180,206 +173,77 @@ def _rest_support(own, directions, facet_contacts):
     )
 
 
-def _chunk_least_rest(rest, count):
-    """(J, U / BOUND_CHUNK) each chunk's least rest support per column, over the first `count`
-    directions (the real ones): a direction u of the chunk gives max(rest_j(u), h_c(u)) at
-    least that, so it cannot lower a bound already at or below it."""
-    real = jnp.arange(rest.shape[1]) < count
-    return jnp.where(real, rest, jnp.inf).reshape(len(rest), -1, BOUND_CHUNK).min(-1)
+class BoundTables(typing.NamedTuple):
+    """The (N, m, 6) wrench table for the bounds: float64 for the exact ones, and float32 for
+    the first pass over every candidate, whose bounds are raised by `margin` so that they stay
+    upper bounds on the exact ones."""
 
-
-@jax.jit
-def _bounds_kernel(table, candidates, directions, rest, blocks, count):
-    """Upper bounds on candidate qualities, min_u max(rest_j(u), h_c(u)).
-
-    Args:
-      table: (N, m, 6) wrenches; candidates: (C,) point indices; directions: (U, 6) unit
-      directions, the first `count` of them real; rest: (J, U) support of the grasp without
-      contact j; blocks: the bounds are those of the first blocks * BOUND_BLOCK candidates.
-      A block at a time, and BOUND_CHUNK directions at a time (both loops run as far as the
-      counts, so that one compiled shape serves every call: the padding is never computed).
-    Returns:
-      (C, J) bounds (inf past the blocks). A block skips a chunk where every bound so far is at
-      or below the chunk's least rest support in its column: max(rest_j(u), h_c(u)) cannot
-      lower it there, so the minimum is the same number. With the directions in ascending order
-      of their least rest support the chunks skipped are the last ones: 29 % of an exact block's
-      with four fingers on the knight (1.60 ms a block against 1.89), 25 % on the YCB drill (1.75
-      against 2.02), 4 % with three fingers (one or two chunks a block). The blocks and chunks
-      keep the (C, m, U) products out of memory and each chunk's in cache: 128 candidates x 935
-      directions took 2.0 ms against 3.0 for the whole product (padded to 1,024), x 540
-      directions 1.2 against 2.9; each candidate's bounds do not depend on its block.
-    """
-    reachable = _chunk_least_rest(rest, count)
-    chunks = (count + BOUND_CHUNK - 1) // BOUND_CHUNK
-
-    def block(b, out):
-        wrenches = table[jax.lax.dynamic_slice_in_dim(candidates, b * BOUND_BLOCK, BOUND_BLOCK)]
-
-        def chunk(i, low):
-            def lower(low):
-                u = jax.lax.dynamic_slice_in_dim(directions, i * BOUND_CHUNK, BOUND_CHUNK)
-                r = jax.lax.dynamic_slice_in_dim(rest, i * BOUND_CHUNK, BOUND_CHUNK, axis=1)
-                support = jnp.max(jnp.einsum("cmk,uk->cmu", wrenches, u), axis=1)  # (B, K)
-                return jnp.minimum(low, jnp.min(jnp.maximum(r[None], support[:, None]), axis=-1))
-
-            least = jax.lax.dynamic_index_in_dim(reachable, i, axis=1, keepdims=False)  # (J,)
-            return jax.lax.cond(jnp.any(low > least[None]), lower, lambda low: low, low)
-
-        start = jnp.full((BOUND_BLOCK, rest.shape[0]), jnp.inf, table.dtype)
-        low = jax.lax.fori_loop(0, chunks, chunk, start)  # (B, J)
-        return jax.lax.dynamic_update_slice_in_dim(out, low, b * BOUND_BLOCK, axis=0)
-
-    out = jnp.full((len(candidates), rest.shape[0]), jnp.inf, table.dtype)
-    return jax.lax.fori_loop(0, blocks, block, out)
-
-
-class DeviceTables(typing.NamedTuple):
-    """The (N, m, 6) wrench table on the device: float64 for the exact bounds, and float32 for
-    the first pass over every candidate (about twice as fast on this CPU), whose bounds are
-    raised by `margin` so that they stay upper bounds on the exact ones."""
-
-    exact: jax.Array
-    fast: jax.Array
+    exact: np.ndarray
+    fast: np.ndarray
     margin: float
 
 
-def device_tables(table):
-    """DeviceTables of a NumPy (N, m, 6) table. The margin: float32 rounds each wrench, each
+def bound_tables(table):
+    """BoundTables of a NumPy (N, m, 6) table. The margin: float32 rounds each wrench, each
     direction and each of the six products and sums by at most 2^-24 relative, so a support
     moves by less than 1e-6 |w|; F32_BOUND_RTOL |w| is ten times that."""
+    table = np.ascontiguousarray(table, dtype=np.float64)
     scale = float(np.max(np.linalg.norm(table, axis=-1)))
-    return DeviceTables(
-        jnp.asarray(table), jnp.asarray(table, dtype=jnp.float32), F32_BOUND_RTOL * scale
-    )
+    return BoundTables(table, table.astype(np.float32), F32_BOUND_RTOL * scale)
 
 
-def _padded(directions, rest, fingers, dtype):
-    """(U, 6) directions repeated to BOUND_DIRECTIONS (more: the next power of two), and (J, U)
-    rest supports repeated to (fingers, U), in dtype, so that the kernels see one shape;
-    repetition changes no min or max, and the kernels never compute past the directions.
-    (np.resize's repetition, written as one copy and then doublings: a third of its time.)"""
-    count, columns = len(directions), len(rest)
-    u = max(BOUND_DIRECTIONS, bucket(count))
-    padded, rest_padded = np.empty((u, 6), dtype), np.empty((fingers, u), dtype)
-    padded[:count], rest_padded[:columns, :count] = directions, rest
-    rest_padded[columns:, :count] = rest_padded[np.arange(columns, fingers) % columns, :count]
-    while count < u:
-        step = min(count, u - count)
-        padded[count : count + step] = padded[:step]
-        rest_padded[:, count : count + step] = rest_padded[:, :step]
-        count += step
-    return padded, rest_padded
+def _in_precision(table_j, directions, rest):
+    """The directions, the rests' supports and their least per direction in the table's
+    precision, as bound_loops takes them: the least is -inf throughout unless it is
+    nondecreasing (directions in ascending order of their least rest support, as the exact
+    blocks get them), where the loops may stop early."""
+    directions = np.ascontiguousarray(directions, dtype=table_j.dtype)
+    rest = np.ascontiguousarray(rest, dtype=table_j.dtype)
+    least = np.min(rest, axis=0) if rest.shape[1] else np.zeros(0, table_j.dtype)
+    if np.any(least[1:] < least[:-1]):
+        least = np.full_like(least, -np.inf)
+    return directions, rest, least
 
 
-def _kernel_bounds(table_j, candidates, directions, rest, fingers):
-    """_bounds_kernel over any number of candidates and directions, (C, J) as NumPy float64,
-    in the table's precision (directions and rest are cast to it): BOUND_CALL candidates a
-    call, or one block of BOUND_BLOCK (the exact blocks), padded by repetition, as are the
-    directions and J (to the number of fingers), so that the calls have two shapes. Each call
-    costs about 0.3 ms besides its work (session 21: 0.33 ms for one block and one chunk, a
-    trivial kernel 0.05); padded to BOUND_CALL, the many exact blocks of three fingers took
-    4.5 % longer."""
-    padded, rest_padded = _padded(directions, rest, fingers, table_j.dtype)
-    count = np.int32(len(directions))
-    call = BOUND_BLOCK if len(candidates) <= BOUND_BLOCK else BOUND_CALL  # an exact block: one
-    out = []
-    for start in range(0, len(candidates), call):
-        part = candidates[start : start + call]
-        blocks = np.int32(-(-len(part) // BOUND_BLOCK))
-        # NumPy arguments: the executable takes them faster than jnp.asarray makes them
-        args = (np.resize(part, call), padded, rest_padded, blocks, count)
-        out.append(compilation.run(_bounds_kernel, table_j, *args))
-    bounds = np.concatenate([np.asarray(o) for o in out])  # every call but the last is full
-    return bounds[: len(candidates), : len(rest)].astype(float)
+def _bounds(table_j, candidates, directions, rest):
+    """(C, J) min_u max(rest_j(u), h_c(u)) over the (U, 6) directions for candidates (C,)
+    point indices, as NumPy float64, in the table's precision (bound_loops.bounds). Directions
+    in ascending order of their least rest support let a block of candidates stop where the
+    rest cannot lower its bounds: 29 % of an exact block's directions with four fingers on the
+    knight, 25 % on the YCB drill, 4 % with three fingers (measured with the XLA kernel before,
+    which stopped a chunk of 64 directions by the same rule)."""
+    directions, rest, least = _in_precision(table_j, directions, rest)
+    points = np.asarray(candidates, dtype=np.int64)
+    return bound_loops.bounds(table_j, points, directions, rest, least).astype(float)
 
 
-@jax.jit
-def _first_pass_kernel(table, candidates, directions, rest, blocks):
-    """(C, J) min_u max(rest_j(u), h_c(u)) over a few (K, 6) directions, every one real: one
-    product a block of BOUND_BLOCK candidates (the first `blocks` of them), with no chunks of
-    directions to skip, as every candidate's bound is wanted. The same numbers as
-    _bounds_kernel's on the same directions, in any order (a minimum of the same products)."""
-
-    def block(b, out):
-        wrenches = table[jax.lax.dynamic_slice_in_dim(candidates, b * BOUND_BLOCK, BOUND_BLOCK)]
-        support = jnp.max(jnp.einsum("cmk,uk->cmu", wrenches, directions), axis=1)  # (B, K)
-        low = jnp.min(jnp.maximum(rest[None], support[:, None]), axis=-1)
-        return jax.lax.dynamic_update_slice_in_dim(out, low, b * BOUND_BLOCK, axis=0)
-
-    out = jnp.full((len(candidates), rest.shape[0]), jnp.inf, table.dtype)
-    return jax.lax.fori_loop(0, blocks, block, out)
+def _exact_bounds(table_j, candidates, directions, rest):
+    """_bounds for the exact blocks (float64). This and _first_pass are functions of their own
+    so that profile_alg2.py times the two apart."""
+    return _bounds(table_j, candidates, directions, rest)
 
 
-def _first_pass(table_j, candidates, directions, rest, fingers):
-    """_first_pass_kernel over any number of candidates, (C, J) as NumPy float64, in the
-    table's precision: one call, its candidates padded by repetition to the next power of two
-    (at least BOUND_CALL) and J to the number of fingers. On the YCB drill's ~8,000 candidates
-    and 64 directions, 0.74 ms a call against 0.85 for _kernel_bounds (two calls of
-    BOUND_CALL, the directions padded to BOUND_DIRECTIONS and looped over in chunks), the
-    same bounds bit for bit (session 28, the first passes of 6 W6 restarts, one core)."""
-    rest = np.asarray(rest, dtype=table_j.dtype)
-    rest_padded = rest[np.arange(fingers) % len(rest)]
-    call = max(BOUND_CALL, bucket(len(candidates)))
-    blocks = np.int32(-(-len(candidates) // BOUND_BLOCK))
-    args = (np.resize(candidates, call), directions.astype(table_j.dtype), rest_padded, blocks)
-    out = np.asarray(compilation.run(_first_pass_kernel, table_j, *args))
-    return out[: len(candidates), : len(rest)].astype(float)
+def _first_pass(table_j, candidates, directions, rest):
+    """_bounds for the first pass over every candidate (float32), on the deciding directions."""
+    return _bounds(table_j, candidates, directions, rest)
 
 
-@jax.jit
-def _deciding_kernel(table, pick, directions, rest, count):
-    """(S, J) for each sampled point and column, the direction that gives its bound: the argmin
-    over u of max(rest_j(u), h_c(u)), the first where several do (pick: (S,) point indices),
-    over the first `count` directions, a chunk at a time, skipping the chunks that cannot lower
-    a minimum as _bounds_kernel does (a tie there would not replace the earlier direction
-    either)."""
-    wrenches = table[pick]  # (S, m, 6)
-    reachable = _chunk_least_rest(rest, count)
-
-    def chunk(i, carry):
-        def lower(carry):
-            low, arg = carry
-            u = jax.lax.dynamic_slice_in_dim(directions, i * BOUND_CHUNK, BOUND_CHUNK)
-            r = jax.lax.dynamic_slice_in_dim(rest, i * BOUND_CHUNK, BOUND_CHUNK, axis=1)
-            support = jnp.max(jnp.einsum("smk,uk->smu", wrenches, u), axis=1)  # (S, K)
-            values = jnp.maximum(r[None], support[:, None])  # (S, J, K)
-            least = jnp.min(values, axis=-1)
-            # the first direction of the chunk that reaches it, as two plain reductions (XLA's
-            # argmin, a reduction of pairs, took most of the kernel's time)
-            index = jnp.arange(BOUND_CHUNK, dtype=jnp.int32)
-            here = jnp.min(jnp.where(values == least[..., None], index, BOUND_CHUNK), axis=-1)
-            lower = least < low  # strictly: an earlier chunk keeps a tie
-            return jnp.where(lower, least, low), jnp.where(lower, here + i * BOUND_CHUNK, arg)
-
-        least = jax.lax.dynamic_index_in_dim(reachable, i, axis=1, keepdims=False)  # (J,)
-        return jax.lax.cond(jnp.any(carry[0] > least[None]), lower, lambda c: c, carry)
-
-    shape = (len(pick), rest.shape[0])
-    start = jnp.full(shape, jnp.inf, table.dtype), jnp.zeros(shape, jnp.int32)
-    chunks = (count + BOUND_CHUNK - 1) // BOUND_CHUNK
-    return jax.lax.fori_loop(0, chunks, chunk, start)[1]
-
-
-def _deciding_directions(tables, candidates, rows, directions, rest, fingers, count, order):
+def _deciding_directions(tables, candidates, rows, directions, rest, count, order):
     """The `count` directions that most often give the bound (are the argmin) for a sample of
     DECIDING_SAMPLE of the candidates `rows`, evenly spread, in index order.
 
     Where the bound is decided varies little between candidates beyond one facet: on the YCB
     drill with four fingers, 64 directions so chosen leave a few hundred candidates whose
     bound over them reaches the exact top bound; the 256 of least rest support (the choice
-    before) left thousands. Counted in the float32 kernel, over the directions in `order`
-    (ascending least rest support, for the kernel's skip), ties in count to the lower index:
-    any subset of the directions gives ceilings, so rounding may pick others but changes no
-    result; in NumPy the sample's supports took 2.4 ms of a 31 ms W2 iteration.
+    before) left thousands. Counted in float32 (bound_loops.deciding), over the directions in
+    `order` (ascending least rest support, so that the loop may stop early), ties in count to
+    the lower index: any subset of the directions gives ceilings, so rounding may pick others
+    but changes no result; in NumPy the sample's supports took 2.4 ms of a 31 ms W2 iteration.
     """
     pick = candidates[rows[np.linspace(0, len(rows) - 1, DECIDING_SAMPLE).astype(np.int64)]]
-    padded, rest_padded = _padded(directions[order], rest[:, order], fingers, np.float32)
-    real = np.int32(len(directions))
-    deciding = compilation.run(_deciding_kernel, tables.fast, pick, padded, rest_padded, real)
-    # (a direction's copies in the last chunk's padding come after it; the padded columns are
-    # left out of the count)
-    deciding = order[np.asarray(deciding)[:, : len(rest)].ravel() % len(directions)]
-    counts = np.bincount(deciding, minlength=len(directions))
+    ordered, rest_ordered, least = _in_precision(tables.fast, directions[order], rest[:, order])
+    where = bound_loops.deciding(tables.fast, pick.astype(np.int64), ordered, rest_ordered, least)
+    counts = np.bincount(order[where.ravel()], minlength=len(directions))
     return np.sort(np.argsort(-counts, kind="stable")[:count])
 
 
@@ -396,14 +260,14 @@ def candidate_bounds(
     fingers, each column's PREFILTER_DIRECTIONS of least rest support (the rests' ±u0 among
     them) in NumPy for every candidate; then, where enough candidates and directions are left,
     BOUND_FIRST_PASS deciding directions (`_deciding_directions`) in `_first_pass`, in float32
-    with DeviceTables' margin (three fingers have about 200 directions: that pass cuts the
+    with BoundTables' margin (three fingers have about 200 directions: that pass cuts the
     blocks of exact bounds the search makes from 7.1 to 2.8 an iteration on the knight). The
     exact bounds of the rest are computed only as the search reaches them (`in_bound_order`):
     "first" usually stops within a few of thousands. (With four fingers the prefilter kept 95%
     of the knight's candidates, and cost W6 5%.)
 
     Args:
-      tables: DeviceTables of the (N, m, 6) wrenches; own: (n, m, 6) the grasp's wrenches;
+      tables: BoundTables of the (N, m, 6) wrenches; own: (n, m, 6) the grasp's wrenches;
       candidates: (C,) point indices, candidate_wrenches (C, m, 6) theirs (or a _Gathered);
       facet_contacts: (J,) positions in the grasp that may be replaced; directions: (U, 6)
       unit; threshold: the quality a candidate must beat; rest: _rest_support(own,
@@ -416,11 +280,6 @@ def candidate_bounds(
     """
     if rest is None:
         rest = _rest_support(own, directions, facet_contacts)
-
-    def over(near, table_j):
-        return lambda rows: _kernel_bounds(
-            table_j, candidates[rows], directions[near], rest[:, near], len(own)
-        )
 
     if len(own) == 3:  # the rests are two contacts, with support 0 along their ±u0
         # each replaceable contact's own nearest directions, so that every column is constrained
@@ -435,11 +294,9 @@ def candidate_bounds(
     ascending = lowest_rest[order]
     if len(rows) > 2 * BOUND_BLOCK and len(directions) > 2 * BOUND_FIRST_PASS:
         deciding = _deciding_directions(
-            tables, candidates, rows, directions, rest, len(own), BOUND_FIRST_PASS, order
+            tables, candidates, rows, directions, rest, BOUND_FIRST_PASS, order
         )
-        fast = _first_pass(
-            tables.fast, candidates[rows], directions[deciding], rest[:, deciding], len(own)
-        )
+        fast = _first_pass(tables.fast, candidates[rows], directions[deciding], rest[:, deciding])
         fast += tables.margin
         if bounds is None:  # rows is every candidate (no (C, J) copy: 2.3 % of a W6 iteration)
             bounds = fast
@@ -454,13 +311,13 @@ def candidate_bounds(
         # (an exact bound is at most its ceiling, to BOUND_SLACK) is never where a bound of
         # the block is reached, so the minimum over the others is the same number. Left: 57-59 %
         # of four fingers' directions on the knight and the drill, 16 % of three fingers'. In
-        # ascending order of their least rest support, so that the chunks the kernel skips
-        # (where no bound of the block can still be lowered) are the last ones.
+        # ascending order of their least rest support, so that the loop stops a block of
+        # candidates early where none of its bounds can still be lowered.
         top = np.max(bounds[block])
         near = order[: np.searchsorted(ascending, top + BOUND_SLACK, side="right")]
         if not np.isfinite(top) or len(near) == 0:
             near = order
-        return over(near, tables.exact)(block)
+        return _exact_bounds(tables.exact, candidates[block], directions[near], rest[:, near])
 
     return rows, bounds[rows], exact
 
@@ -472,7 +329,7 @@ def in_bound_order(rows, ceilings, exact, n_cols, floor):
 
     Args:
       rows: (P,) row indices; ceilings: (P, J) upper bounds on their exact bounds, to
-        BOUND_SLACK (exact() comes from another compiled kernel than the ceilings, so they may
+        BOUND_SLACK (exact() may compute them otherwise than the ceilings were, so they may
         differ in the last bit); exact(rows) -> (len(rows), J); floor: bounds at or below it
         are never yielded.
 
@@ -625,12 +482,12 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
       first: accept the first improving candidate (in bound order); otherwise the best, ties
         (within 2 TIE_RTOL) to the lowest point index, then slot.
       max_iter: most swaps.
-      tables: device_tables(table), when the caller holds them.
+      tables: bound_tables(table), when the caller holds them.
     Returns:
       (grasp (n,), history (k+1,) of qualities).
     """
     edges = table.shape[1]
-    tables = device_tables(table) if tables is None else tables
+    tables = bound_tables(table) if tables is None else tables
     wrench_rows = np.ascontiguousarray(table.reshape(-1, 6).T)  # (6, N m), for Ω_C
     grasp = np.array(grasp)
     current = quality_hull(table[grasp].reshape(-1, 6))

@@ -47,22 +47,12 @@ SUPPORT_DIRECTIONS = 32
 # Algorithm 1, seven frictionless fingers: restarts x points of completion masks held at once.
 MASK_BUDGET = 1 << 26
 
-# Frictional Algorithm 2 bounds: candidates per step of the kernel (its (block, edges, directions)
-# products stay small; also the rows made exact at a time as the search reaches them; since the
-# directions come in chunks, the first pass too: 4,096 candidates and 64 directions took 2.4 ms
-# in steps of 128, 2.8 in steps of 1,024), and the directions per step of its loop over them
-# (128 candidates: 32, 64 and 128 directions a step alike). The kernels' loops run only as far as
-# the candidates and directions go, so a call is padded to one block (an exact block), or to
-# BOUND_CALL candidates (more take several calls of the exact kernel; the first pass takes one,
-# padded to the next power of two), and the exact kernel's directions to BOUND_DIRECTIONS (more
-# take the next power of two; 900-1,500 come up). Then the directions of the first, cheap pass,
-# the candidates whose deciding directions choose them, and, per replaceable contact, the
-# directions of the NumPy prefilter before it (three fingers: the rests' ±u0 among them, which
-# most candidates do not straddle).
+# Frictional Algorithm 2 bounds: the rows made exact at a time as the search reaches them
+# (bound_loops has its own sizes, beside the loops they compile into). Then the directions of
+# the first, cheap pass, the candidates whose deciding directions choose them, and, per
+# replaceable contact, the directions of the NumPy prefilter before it (three fingers: the
+# rests' ±u0 among them, which most candidates do not straddle).
 BOUND_BLOCK = 128
-BOUND_CHUNK = 64
-BOUND_CALL = 4096
-BOUND_DIRECTIONS = 2048
 BOUND_FIRST_PASS = 64
 DECIDING_SAMPLE = 64
 PREFILTER_DIRECTIONS = 4

@@ -1,0 +1,159 @@
+"""Frictional Algorithm 2's support bounds over many candidates, compiled (numba).
+
+The bound on replacing contact j of a grasp by point c is min_u max(rest_j(u), h_c(u)) over
+unit directions u, where h_c(u) = max_e w_ce·u is the support of the point's m cone-edge
+wrenches and rest_j(u) that of the grasp without contact j (alg2_hull explains why it bounds
+the quality). These loops compute it for many candidates, and the direction where it is reached
+for a few, LANES candidates at a time: their wrenches are gathered coordinate by coordinate,
+so that each product runs over the lanes as one vector operation.
+
+Each support product is w_0 u_0 followed by fused multiply-adds of the other five coordinates
+in order (llvm.fma, exactly rounded on any CPU). That is the arithmetic of XLA's CPU dot on
+this machine, which computed these bounds before: the loops gave the same numbers bit for bit
+(float32 and float64) on every bound of ten W6 restarts, so the search takes the same swaps.
+They have no per-call cost besides their work (an XLA call cost about 50 us more).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from llvmlite import ir
+from numba.extending import intrinsic
+
+# Sizes here rather than in sizes.py: numba compiles them into the loops, and its cache of the
+# compiled loops is renewed when this file changes, not when another does.
+# Candidates a step: their gathered (6, m, LANES) wrenches stay in the L1 cache (12 KB in
+# float32 with 8 edges), while each product over the lanes is a few vector operations. With 32,
+# 64 and 128 lanes the YCB drill's float32 first pass took 1.43, 1.15 and 1.10 ms, its float64
+# exact blocks 0.19, 0.19 and 0.21 ms (session 28, one core, a slow sitting).
+LANES = 64
+# Directions between two checks of whether the rest can still lower a block's bounds.
+CHECK_EVERY = 16
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a * b + c rounded once (llvm.fma), in the type of a."""
+    signature = a(a, a, a)
+
+    def codegen(context, builder, sig, args):
+        kind = context.get_value_type(sig.return_type)
+        fma = builder.module.declare_intrinsic(
+            "llvm.fma", [kind], ir.FunctionType(kind, [kind, kind, kind])
+        )
+        return builder.call(fma, args)
+
+    return signature, codegen
+
+
+@numba.njit(cache=True)
+def _gather(table, points, start, count, block):
+    """block[k, e, t] = table[points[start + t], e, k] for t < count, and the first point's
+    wrenches in the lanes after (their results are not read)."""
+    for t in range(block.shape[2]):
+        i = points[start + t] if t < count else points[start]
+        for e in range(table.shape[1]):
+            for k in range(6):
+                block[k, e, t] = table[i, e, k]
+
+
+@numba.njit(cache=True)
+def _supports(block, directions, u, support):
+    """support[t] = max_e block[:, e, t]·directions[u] over the lanes."""
+    lanes = np.uint64(block.shape[2])  # unsigned: indexing without wraparound, so it vectorises
+    u0, u1, u2 = directions[u, 0], directions[u, 1], directions[u, 2]
+    u3, u4, u5 = directions[u, 3], directions[u, 4], directions[u, 5]
+    for t in range(lanes):
+        support[t] = -np.inf
+    for e in range(block.shape[1]):
+        for t in range(lanes):
+            v = block[0, e, t] * u0
+            v = _fma(block[1, e, t], u1, v)
+            v = _fma(block[2, e, t], u2, v)
+            v = _fma(block[3, e, t], u3, v)
+            v = _fma(block[4, e, t], u4, v)
+            v = _fma(block[5, e, t], u5, v)
+            support[t] = v if v > support[t] else support[t]
+
+
+@numba.njit(cache=True)
+def _highest(low, count):
+    """The highest of the first `count` lanes' values in (J, LANES) low."""
+    top = -np.inf
+    for j in range(low.shape[0]):
+        for t in range(count):
+            top = max(top, low[j, t])
+    return top
+
+
+@numba.njit(cache=True)
+def bounds(table, points, directions, rest, least):
+    """(C, J) min_u max(rest[j, u], h_c(u)) for each of the (C,) points, in the table's dtype.
+
+    Args:
+      table: (N, m, 6) wrenches; points: (C,) int64 indices into it; directions: (U, 6) unit,
+      and rest: (J, U) the rests' supports on them, both in the table's dtype; least: (U,)
+      nondecreasing values with least[u] <= min_j rest[j, u], or -inf throughout.
+    A block of candidates stops at direction u once every bound of it is at or below least[u]:
+    max(rest_j(v), h_c(v)) >= least[v] >= least[u] for every later v, so none could lower it,
+    and the bounds are the minima over every direction all the same.
+    """
+    n_points, columns = len(points), rest.shape[0]
+    out = np.empty((n_points, columns), table.dtype)
+    block = np.empty((6, table.shape[1], LANES), table.dtype)
+    support = np.empty(LANES, table.dtype)
+    low = np.empty((columns, LANES), table.dtype)
+    lanes = np.uint64(LANES)
+    for start in range(0, n_points, LANES):
+        count = min(LANES, n_points - start)
+        _gather(table, points, start, count, block)
+        low[:] = np.inf
+        for u in range(directions.shape[0]):
+            if u % CHECK_EVERY == 0 and least[u] >= _highest(low, count):
+                break
+            _supports(block, directions, u, support)
+            for j in range(columns):
+                r = rest[j, u]
+                for t in range(lanes):
+                    value = r if r > support[t] else support[t]
+                    low[j, t] = value if value < low[j, t] else low[j, t]
+        for t in range(count):
+            for j in range(columns):
+                out[start + t, j] = low[j, t]
+    return out
+
+
+@numba.njit(cache=True)
+def deciding(table, points, directions, rest, least):
+    """(S, J) for each of the (S,) points and each column j, the index of the first direction
+    where max(rest[j, u], h_c(u)) is least (arguments as `bounds`'). Stopping a block as
+    `bounds` does changes no index: a later direction's value is at least the minimum, and a tie
+    does not replace the earlier one."""
+    n_points, columns = len(points), rest.shape[0]
+    out = np.empty((n_points, columns), np.int64)
+    block = np.empty((6, table.shape[1], LANES), table.dtype)
+    support = np.empty(LANES, table.dtype)
+    low = np.empty((columns, LANES), table.dtype)
+    where = np.empty((columns, LANES), np.int64)
+    lanes = np.uint64(LANES)
+    for start in range(0, n_points, LANES):
+        count = min(LANES, n_points - start)
+        _gather(table, points, start, count, block)
+        low[:] = np.inf
+        where[:] = 0
+        for u in range(directions.shape[0]):
+            if u % CHECK_EVERY == 0 and least[u] >= _highest(low, count):
+                break
+            _supports(block, directions, u, support)
+            for j in range(columns):
+                r = rest[j, u]
+                for t in range(lanes):
+                    value = r if r > support[t] else support[t]
+                    if value < low[j, t]:
+                        low[j, t] = value
+                        where[j, t] = u
+        for t in range(count):
+            for j in range(columns):
+                out[start + t, j] = where[j, t]
+    return out
