@@ -922,9 +922,9 @@ def test_a_kernel_jax_export_cannot_name_still_runs(tmp_path, monkeypatch):
 
 
 def test_first_pass_bounds_are_float64_bounds_to_the_margin(knight):
-    """The first pass's float32 bounds over a few directions are NumPy's float64 ones to
-    BoundTables' margin, for a number of candidates that leaves the last block of lanes part
-    full."""
+    """The first pass's float32 bounds over a few directions (its XLA kernel, and the compiled
+    loops in float32) are NumPy's float64 ones to BoundTables' margin, for a number of
+    candidates that leaves the last block of lanes part full and pads the kernel's call."""
     from jaxgrasp._src.sizes import BOUND_FIRST_PASS
 
     table, tables, grasp, _, facet_contacts, directions, rest = _first_iteration(
@@ -933,7 +933,9 @@ def test_first_pass_bounds_are_float64_bounds_to_the_margin(knight):
     rng = np.random.default_rng(1)
     candidates = rng.integers(0, knight.n_points, 5 * bound_loops.LANES + 7)
     pick = rng.choice(len(directions), BOUND_FIRST_PASS, replace=False)
-    got = alg2_hull._first_pass(tables.fast, candidates, directions[pick], rest[:, pick])
+    got = alg2_hull._first_pass(tables.fast_device, candidates, directions[pick], rest[:, pick], 4)
+    loops = alg2_hull._bounds(tables.fast, candidates, directions[pick], rest[:, pick])
     assert got.shape == (len(candidates), len(facet_contacts)) and got.dtype == np.float64
     reference = _support_bound(table[grasp], table[candidates], facet_contacts, directions[pick])
     np.testing.assert_allclose(got, reference, rtol=0, atol=tables.margin / 10)
+    np.testing.assert_allclose(loops, reference, rtol=0, atol=tables.margin / 10)

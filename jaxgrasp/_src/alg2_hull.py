@@ -23,15 +23,18 @@ import heapq
 import itertools
 import typing
 
+import jax
+import jax.numpy as jnp
 import numba
 import numpy as np
 
-from jaxgrasp._src import bound_loops, polygon_facets, support_loops
+from jaxgrasp._src import bound_loops, compilation, polygon_facets, support_loops
 from jaxgrasp._src.hull import ball_radius, closest_facet, estimate_hull, quality_hull
 from jaxgrasp._src.polar_ascent import short_direction
 from jaxgrasp._src.polygon_facets import three_contact_facets
 from jaxgrasp._src.sizes import (
     BOUND_BLOCK,
+    BOUND_CALL,
     BOUND_FIRST_PASS,
     CARRIED_CUTS,
     CUT_BLOCK,
@@ -39,6 +42,7 @@ from jaxgrasp._src.sizes import (
     DECIDING_SAMPLE,
     PREFILTER_DIRECTIONS,
     WALK_STARTS,
+    bucket,
 )
 from jaxgrasp._src.tolerances import (
     BOUND_SLACK,
@@ -175,11 +179,13 @@ def _rest_support(own, directions, facet_contacts):
 
 class BoundTables(typing.NamedTuple):
     """The (N, m, 6) wrench table for the bounds: float64 for the exact ones, and float32 for
-    the first pass over every candidate, whose bounds are raised by `margin` so that they stay
-    upper bounds on the exact ones."""
+    the first pass over every candidate and the deciding directions, whose bounds are raised by
+    `margin` so that they stay upper bounds on the exact ones; the float32 one also on the
+    device, for the first pass's XLA kernel."""
 
     exact: np.ndarray
     fast: np.ndarray
+    fast_device: jax.Array
     margin: float
 
 
@@ -189,7 +195,8 @@ def bound_tables(table):
     moves by less than 1e-6 |w|; F32_BOUND_RTOL |w| is ten times that."""
     table = np.ascontiguousarray(table, dtype=np.float64)
     scale = float(np.max(np.linalg.norm(table, axis=-1)))
-    return BoundTables(table, table.astype(np.float32), F32_BOUND_RTOL * scale)
+    fast = table.astype(np.float32)
+    return BoundTables(table, fast, jnp.asarray(fast), F32_BOUND_RTOL * scale)
 
 
 def _in_precision(table_j, directions, rest):
@@ -218,14 +225,44 @@ def _bounds(table_j, candidates, directions, rest):
 
 
 def _exact_bounds(table_j, candidates, directions, rest):
-    """_bounds for the exact blocks (float64). This and _first_pass are functions of their own
-    so that profile_alg2.py times the two apart."""
+    """_bounds for the exact blocks (float64): a function of its own so that profile_alg2.py
+    times it apart."""
     return _bounds(table_j, candidates, directions, rest)
 
 
-def _first_pass(table_j, candidates, directions, rest):
-    """_bounds for the first pass over every candidate (float32), on the deciding directions."""
-    return _bounds(table_j, candidates, directions, rest)
+@jax.jit
+def _first_pass_kernel(table, candidates, directions, rest, blocks):
+    """(C, J) min_u max(rest_j(u), h_c(u)) over a few (K, 6) directions: one product a block
+    of BOUND_BLOCK candidates (the first `blocks` of them). The same numbers as bound_loops'
+    on this machine (XLA's dot: w_0 u_0, then fused multiply-adds)."""
+
+    def block(b, out):
+        wrenches = table[jax.lax.dynamic_slice_in_dim(candidates, b * BOUND_BLOCK, BOUND_BLOCK)]
+        support = jnp.max(jnp.einsum("cmk,uk->cmu", wrenches, directions), axis=1)  # (B, K)
+        low = jnp.min(jnp.maximum(rest[None], support[:, None]), axis=-1)
+        return jax.lax.dynamic_update_slice_in_dim(out, low, b * BOUND_BLOCK, axis=0)
+
+    out = jnp.full((len(candidates), rest.shape[0]), jnp.inf, table.dtype)
+    return jax.lax.fori_loop(0, blocks, block, out)
+
+
+def _first_pass(table_device, candidates, directions, rest, fingers):
+    """The first pass over every candidate, on the float32 table on the device: (C, J) as
+    NumPy float64, in one call of _first_pass_kernel, its candidates padded by repetition to
+    the next power of two (at least BOUND_CALL) and J to the number of fingers. The one bound
+    left to XLA: over the YCB drill's ~8,000 candidates and 64 directions its product took
+    1.32-1.60 ms against 1.97-2.04 for bound_loops' (alternated, one core, a slow sitting;
+    the exact blocks and the deciding directions go the other way, 0.25 against 0.40-0.48 and
+    0.26 against 0.57-0.71)."""
+    rest = np.asarray(rest, dtype=np.float32)
+    rest_padded = rest[np.arange(fingers) % len(rest)]
+    call = max(BOUND_CALL, bucket(len(candidates)))
+    blocks = np.int32(-(-len(candidates) // BOUND_BLOCK))
+    # every argument 32-bit, so that the executable is the same with or without x64
+    points = np.resize(candidates, call).astype(np.int32)
+    args = (points, directions.astype(np.float32), rest_padded, blocks)
+    out = np.asarray(compilation.run(_first_pass_kernel, table_device, *args))
+    return out[: len(candidates), : len(rest)].astype(float)
 
 
 def _deciding_directions(tables, candidates, rows, directions, rest, count, order):
@@ -296,7 +333,9 @@ def candidate_bounds(
         deciding = _deciding_directions(
             tables, candidates, rows, directions, rest, BOUND_FIRST_PASS, order
         )
-        fast = _first_pass(tables.fast, candidates[rows], directions[deciding], rest[:, deciding])
+        fast = _first_pass(
+            tables.fast_device, candidates[rows], directions[deciding], rest[:, deciding], len(own)
+        )
         fast += tables.margin
         if bounds is None:  # rows is every candidate (no (C, J) copy: 2.3 % of a W6 iteration)
             bounds = fast
