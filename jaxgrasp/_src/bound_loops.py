@@ -88,6 +88,61 @@ def _highest(low, count):
 
 
 @numba.njit(cache=True)
+def _lower(low, rest, u, support):
+    """low[j, t] = min(low[j, t], max(rest[j, u], support[t])) over the lanes."""
+    lanes = np.uint64(low.shape[1])
+    for j in range(low.shape[0]):
+        r = rest[j, u]
+        for t in range(lanes):
+            value = r if r > support[t] else support[t]
+            low[j, t] = value if value < low[j, t] else low[j, t]
+
+
+@numba.njit(cache=True)
+def _lower_where(low, where, rest, u, support):
+    """_lower, and where[j, t] = u where it lowers low[j, t] (strictly: a tie keeps the
+    earlier direction)."""
+    lanes = np.uint64(low.shape[1])
+    for j in range(low.shape[0]):
+        r = rest[j, u]
+        for t in range(lanes):
+            value = r if r > support[t] else support[t]
+            if value < low[j, t]:
+                low[j, t] = value
+                where[j, t] = u
+
+
+@numba.njit(cache=True)
+def _scan(table, points, directions, rest, least, out, out_where):
+    """out[c, j] = min_u max(rest[j, u], h_c(u)) for each point, and, where out_where has rows,
+    out_where[c, j] the first direction that reaches it (bounds' and deciding's loop)."""
+    n_points, columns = len(points), rest.shape[0]
+    track = out_where.shape[0] > 0
+    block = np.empty((6, table.shape[1], LANES), table.dtype)
+    support = np.empty(LANES, table.dtype)
+    low = np.empty((columns, LANES), table.dtype)
+    where = np.zeros((columns, LANES), np.int64)
+    for start in range(0, n_points, LANES):
+        count = min(LANES, n_points - start)
+        _gather(table, points, start, count, block)
+        low[:] = np.inf
+        where[:] = 0
+        for u in range(directions.shape[0]):
+            if u % CHECK_EVERY == 0 and least[u] >= _highest(low, count):
+                break
+            _supports(block, directions, u, support)
+            if track:
+                _lower_where(low, where, rest, u, support)
+            else:
+                _lower(low, rest, u, support)
+        for t in range(count):
+            for j in range(columns):
+                out[start + t, j] = low[j, t]
+                if track:
+                    out_where[start + t, j] = where[j, t]
+
+
+@numba.njit(cache=True)
 def bounds(table, points, directions, rest, least):
     """(C, J) min_u max(rest[j, u], h_c(u)) for each of the (C,) points, in the table's dtype.
 
@@ -99,28 +154,8 @@ def bounds(table, points, directions, rest, least):
     max(rest_j(v), h_c(v)) >= least[v] >= least[u] for every later v, so none could lower it,
     and the bounds are the minima over every direction all the same.
     """
-    n_points, columns = len(points), rest.shape[0]
-    out = np.empty((n_points, columns), table.dtype)
-    block = np.empty((6, table.shape[1], LANES), table.dtype)
-    support = np.empty(LANES, table.dtype)
-    low = np.empty((columns, LANES), table.dtype)
-    lanes = np.uint64(LANES)
-    for start in range(0, n_points, LANES):
-        count = min(LANES, n_points - start)
-        _gather(table, points, start, count, block)
-        low[:] = np.inf
-        for u in range(directions.shape[0]):
-            if u % CHECK_EVERY == 0 and least[u] >= _highest(low, count):
-                break
-            _supports(block, directions, u, support)
-            for j in range(columns):
-                r = rest[j, u]
-                for t in range(lanes):
-                    value = r if r > support[t] else support[t]
-                    low[j, t] = value if value < low[j, t] else low[j, t]
-        for t in range(count):
-            for j in range(columns):
-                out[start + t, j] = low[j, t]
+    out = np.empty((len(points), rest.shape[0]), table.dtype)
+    _scan(table, points, directions, rest, least, out, np.zeros((0, 0), np.int64))
     return out
 
 
@@ -130,30 +165,7 @@ def deciding(table, points, directions, rest, least):
     where max(rest[j, u], h_c(u)) is least (arguments as `bounds`'). Stopping a block as
     `bounds` does changes no index: a later direction's value is at least the minimum, and a tie
     does not replace the earlier one."""
-    n_points, columns = len(points), rest.shape[0]
-    out = np.empty((n_points, columns), np.int64)
-    block = np.empty((6, table.shape[1], LANES), table.dtype)
-    support = np.empty(LANES, table.dtype)
-    low = np.empty((columns, LANES), table.dtype)
-    where = np.empty((columns, LANES), np.int64)
-    lanes = np.uint64(LANES)
-    for start in range(0, n_points, LANES):
-        count = min(LANES, n_points - start)
-        _gather(table, points, start, count, block)
-        low[:] = np.inf
-        where[:] = 0
-        for u in range(directions.shape[0]):
-            if u % CHECK_EVERY == 0 and least[u] >= _highest(low, count):
-                break
-            _supports(block, directions, u, support)
-            for j in range(columns):
-                r = rest[j, u]
-                for t in range(lanes):
-                    value = r if r > support[t] else support[t]
-                    if value < low[j, t]:
-                        low[j, t] = value
-                        where[j, t] = u
-        for t in range(count):
-            for j in range(columns):
-                out[start + t, j] = where[j, t]
-    return out
+    low = np.empty((len(points), rest.shape[0]), table.dtype)
+    where = np.empty((len(points), rest.shape[0]), np.int64)
+    _scan(table, points, directions, rest, least, low, where)
+    return where
