@@ -11,7 +11,9 @@ Each support product is w_0 u_0 followed by fused multiply-adds of the other fiv
 in order (llvm.fma, exactly rounded on any CPU). That is the arithmetic of XLA's CPU dot on
 this machine, which computed these bounds before: the loops gave the same numbers bit for bit
 (float32 and float64) on every bound of ten W6 restarts, so the search takes the same swaps.
-They have no per-call cost besides their work (an XLA call cost about 50 us more).
+They have no per-call cost besides their work (an XLA call cost about 50 us more). Frictional
+Algorithm 2 uses them for its exact bounds and its deciding directions; its float32 first pass
+over every candidate stays an XLA kernel (`alg2_hull._first_pass`), whose product was faster.
 """
 
 from __future__ import annotations
@@ -25,8 +27,8 @@ from numba.extending import intrinsic
 # compiled loops is renewed when this file changes, not when another does.
 # Candidates a step: their gathered (6, m, LANES) wrenches stay in the L1 cache (12 KB in
 # float32 with 8 edges), while each product over the lanes is a few vector operations. With 32,
-# 64 and 128 lanes the YCB drill's float32 first pass took 1.43, 1.15 and 1.10 ms, its float64
-# exact blocks 0.19, 0.19 and 0.21 ms (session 28, one core, a slow sitting).
+# 64 and 128 lanes, the YCB drill's recorded float32 first passes took 1.43, 1.15 and 1.10 ms in
+# these loops, its float64 exact blocks 0.19, 0.19 and 0.21 ms (session 28, one core).
 LANES = 64
 # Directions between two checks of whether the rest can still lower a block's bounds.
 CHECK_EVERY = 16
