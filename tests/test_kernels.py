@@ -934,7 +934,7 @@ def test_first_pass_bounds_are_float64_bounds_to_the_margin(knight):
     candidates = rng.integers(0, knight.n_points, 5 * bound_loops.LANES + 7)
     pick = rng.choice(len(directions), BOUND_FIRST_PASS, replace=False)
     got = alg2_hull._first_pass(tables.fast_device, candidates, directions[pick], rest[:, pick], 4)
-    loops = alg2_hull._bounds(tables.fast, candidates, directions[pick], rest[:, pick])
+    loops = alg2_hull._exact_bounds(tables.fast, candidates, directions[pick], rest[:, pick])
     assert got.shape == (len(candidates), len(facet_contacts)) and got.dtype == np.float64
     reference = _support_bound(table[grasp], table[candidates], facet_contacts, directions[pick])
     np.testing.assert_allclose(got, reference, rtol=0, atol=tables.margin / 10)

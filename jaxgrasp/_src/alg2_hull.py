@@ -212,22 +212,17 @@ def _in_precision(table_j, directions, rest):
     return directions, rest, least
 
 
-def _bounds(table_j, candidates, directions, rest):
+def _exact_bounds(table_j, candidates, directions, rest):
     """(C, J) min_u max(rest_j(u), h_c(u)) over the (U, 6) directions for candidates (C,)
-    point indices, as NumPy float64, in the table's precision (bound_loops.bounds). Directions
-    in ascending order of their least rest support let a block of candidates stop where the
-    rest cannot lower its bounds: 29 % of an exact block's directions with four fingers on the
-    knight, 25 % on the YCB drill, 4 % with three fingers (measured with the XLA kernel before,
-    which stopped a chunk of 64 directions by the same rule)."""
+    point indices, as NumPy float64, in the table's precision (bound_loops.bounds): the exact
+    blocks, on the float64 table. Directions in ascending order of their least rest support let
+    a block of candidates stop where the rest cannot lower its bounds: 29 % of an exact block's
+    directions with four fingers on the knight, 25 % on the YCB drill, 4 % with three fingers
+    (measured with the XLA kernel before, which stopped a chunk of 64 directions by the same
+    rule)."""
     directions, rest, least = _in_precision(table_j, directions, rest)
     points = np.asarray(candidates, dtype=np.int64)
     return bound_loops.bounds(table_j, points, directions, rest, least).astype(float)
-
-
-def _exact_bounds(table_j, candidates, directions, rest):
-    """_bounds for the exact blocks (float64): a function of its own so that profile_alg2.py
-    times it apart."""
-    return _bounds(table_j, candidates, directions, rest)
 
 
 @jax.jit
