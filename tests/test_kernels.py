@@ -922,9 +922,9 @@ def test_a_kernel_jax_export_cannot_name_still_runs(tmp_path, monkeypatch):
 
 
 def test_first_pass_bounds_are_float64_bounds_to_the_margin(knight):
-    """The first pass's float32 bounds over a few directions (its XLA kernel, and the compiled
-    loops in float32) are NumPy's float64 ones to BoundTables' margin, for a number of
-    candidates that leaves the last block of lanes part full and pads the kernel's call."""
+    """The first pass's float32 bounds over a few directions (the polygon form's loop, and the
+    edges' loop that a table not of that form gets) are NumPy's float64 ones to BoundTables'
+    margin, for a number of candidates that leaves the last block of lanes part full."""
     from jaxgrasp._src.sizes import BOUND_FIRST_PASS
 
     table, tables, grasp, _, facet_contacts, directions, rest = _first_iteration(
@@ -933,9 +933,44 @@ def test_first_pass_bounds_are_float64_bounds_to_the_margin(knight):
     rng = np.random.default_rng(1)
     candidates = rng.integers(0, knight.n_points, 5 * bound_loops.LANES + 7)
     pick = rng.choice(len(directions), BOUND_FIRST_PASS, replace=False)
-    got = alg2_hull._first_pass(tables.fast_device, candidates, directions[pick], rest[:, pick], 4)
-    loops = alg2_hull._exact_bounds(tables.fast, candidates, directions[pick], rest[:, pick])
+    assert tables.polygons is not None
+    got = alg2_hull._first_pass(tables, candidates, directions[pick], rest[:, pick])
+    edges = alg2_hull._first_pass(
+        tables._replace(polygons=None, terms=None), candidates, directions[pick], rest[:, pick]
+    )
     assert got.shape == (len(candidates), len(facet_contacts)) and got.dtype == np.float64
     reference = _support_bound(table[grasp], table[candidates], facet_contacts, directions[pick])
     np.testing.assert_allclose(got, reference, rtol=0, atol=tables.margin / 10)
-    np.testing.assert_allclose(loops, reference, rtol=0, atol=tables.margin / 10)
+    np.testing.assert_allclose(edges, reference, rtol=0, atol=tables.margin / 10)
+
+
+@pytest.mark.parametrize("edges", [1, 3, 5, 8])
+def test_polygon_first_pass_is_the_support_bound_for_any_edges_and_columns(knight, edges):
+    """The polygon form holds the table's wrenches (one to three edges fit any wrenches, more
+    the linearised cone's polygon; one edge: frictionless), and its loop gives NumPy's float64
+    bounds to the margin for one to six columns (groups of POLYGON_COLUMNS, the last part
+    full); a table with more edges than the loop writes out, or whose wrenches are no polygon,
+    has none."""
+    mu = 0.0 if edges == 1 else 0.4
+    model = jg.ContactModel(4 if mu else 8, mu=mu, cone_edges=max(edges, 3))
+    table = object_wrenches(knight, model)
+    assert table.shape[1] == edges
+    tables = alg2_hull.bound_tables(table)
+    assert tables.polygons is not None and tables.polygons.shape == (knight.n_points, 3, 6)
+    rng = np.random.default_rng(edges)
+    grasp = rng.choice(knight.n_points, 6, replace=False)
+    candidates = rng.integers(0, knight.n_points, 2 * bound_loops.LANES + 5)
+    directions = rng.normal(size=(40, 6))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    for columns in (1, 4, 6):
+        facet_contacts = np.arange(columns)
+        reference = _support_bound(table[grasp], table[candidates], facet_contacts, directions)
+        h_own = np.max(np.einsum("nmk,uk->nmu", table[grasp], directions), axis=1)
+        rest = np.stack([np.max(np.delete(h_own, j, axis=0), axis=0) for j in facet_contacts])
+        got = alg2_hull._first_pass(tables, candidates, directions, rest)
+        np.testing.assert_allclose(got, reference, rtol=0, atol=tables.margin / 10)
+    wide = object_wrenches(knight, jg.ContactModel(4, mu=0.4, cone_edges=12))
+    assert bound_loops.polygon_form(wide, 1e-12) is None
+    bent = table.copy()
+    bent[0, -1] *= 1.01  # one wrench off its polygon (with one to three edges there is none)
+    assert (bound_loops.polygon_form(bent, 1e-12) is None) == (edges > 3)

@@ -23,18 +23,15 @@ import heapq
 import itertools
 import typing
 
-import jax
-import jax.numpy as jnp
 import numba
 import numpy as np
 
-from jaxgrasp._src import bound_loops, compilation, polygon_facets, support_loops
+from jaxgrasp._src import bound_loops, polygon_facets, support_loops
 from jaxgrasp._src.hull import ball_radius, closest_facet, estimate_hull, quality_hull
 from jaxgrasp._src.polar_ascent import short_direction
 from jaxgrasp._src.polygon_facets import three_contact_facets
 from jaxgrasp._src.sizes import (
     BOUND_BLOCK,
-    BOUND_CALL,
     BOUND_FIRST_PASS,
     CARRIED_CUTS,
     CUT_BLOCK,
@@ -42,7 +39,6 @@ from jaxgrasp._src.sizes import (
     DECIDING_SAMPLE,
     PREFILTER_DIRECTIONS,
     WALK_STARTS,
-    bucket,
 )
 from jaxgrasp._src.tolerances import (
     BOUND_SLACK,
@@ -179,24 +175,29 @@ def _rest_support(own, directions, facet_contacts):
 
 class BoundTables(typing.NamedTuple):
     """The (N, m, 6) wrench table for the bounds: float64 for the exact ones, and float32 for
-    the first pass over every candidate and the deciding directions, whose bounds are raised by
-    `margin` so that they stay upper bounds on the exact ones; the float32 one also on the
-    device, for the first pass's XLA kernel."""
+    the deciding directions and the first pass over every candidate, whose bounds are raised by
+    `margin` so that they stay upper bounds on the exact ones. The first pass reads the
+    table's polygon form (bound_loops.polygon_form: (N, 3, 6) polygons and their (8, 2) terms),
+    or, for a table not of that form, the float32 table (both None)."""
 
     exact: np.ndarray
     fast: np.ndarray
-    fast_device: jax.Array
+    polygons: np.ndarray | None
+    terms: np.ndarray | None
     margin: float
 
 
 def bound_tables(table):
     """BoundTables of a NumPy (N, m, 6) table. The margin: float32 rounds each wrench, each
     direction and each of the six products and sums by at most 2^-24 relative, so a support
-    moves by less than 1e-6 |w|; F32_BOUND_RTOL |w| is ten times that."""
+    moves by less than 1e-6 |w|; in the polygon form o, a and b have |o| <= |w| and |a|, |b| <=
+    2 |w| (means of the edges, weighted by 1, 2 cos θ_e and 2 sin θ_e over m), and its three
+    products and the terms' two multiply-adds move a support by less than 4e-6 |w|.
+    F32_BOUND_RTOL |w| is 1e-5 |w|."""
     table = np.ascontiguousarray(table, dtype=np.float64)
     scale = float(np.max(np.linalg.norm(table, axis=-1)))
-    fast = table.astype(np.float32)
-    return BoundTables(table, fast, jnp.asarray(fast), F32_BOUND_RTOL * scale)
+    polygons, terms = bound_loops.polygon_form(table, polygon_facets.FIT_RTOL) or (None, None)
+    return BoundTables(table, table.astype(np.float32), polygons, terms, F32_BOUND_RTOL * scale)
 
 
 def _in_precision(table_j, directions, rest):
@@ -225,39 +226,20 @@ def _exact_bounds(table_j, candidates, directions, rest):
     return bound_loops.bounds(table_j, points, directions, rest, least).astype(float)
 
 
-@jax.jit
-def _first_pass_kernel(table, candidates, directions, rest, blocks):
-    """(C, J) min_u max(rest_j(u), h_c(u)) over a few (K, 6) directions: one product a block
-    of BOUND_BLOCK candidates (the first `blocks` of them). The same numbers as bound_loops'
-    on this machine (XLA's dot: w_0 u_0, then fused multiply-adds)."""
-
-    def block(b, out):
-        wrenches = table[jax.lax.dynamic_slice_in_dim(candidates, b * BOUND_BLOCK, BOUND_BLOCK)]
-        support = jnp.max(jnp.einsum("cmk,uk->cmu", wrenches, directions), axis=1)  # (B, K)
-        low = jnp.min(jnp.maximum(rest[None], support[:, None]), axis=-1)
-        return jax.lax.dynamic_update_slice_in_dim(out, low, b * BOUND_BLOCK, axis=0)
-
-    out = jnp.full((len(candidates), rest.shape[0]), jnp.inf, table.dtype)
-    return jax.lax.fori_loop(0, blocks, block, out)
-
-
-def _first_pass(table_device, candidates, directions, rest, fingers):
-    """The first pass over every candidate, on the float32 table on the device: (C, J) as
-    NumPy float64, in one call of _first_pass_kernel, its candidates padded by repetition to
-    the next power of two (at least BOUND_CALL) and J to the number of fingers. The one bound
-    left to XLA: over the YCB drill's ~8,000 candidates and 64 directions its product took
-    1.32-1.60 ms against 1.97-2.04 for bound_loops' (alternated, one core, a slow sitting;
-    the exact blocks and the deciding directions go the other way, 0.25 against 0.40-0.48 and
-    0.26 against 0.57-0.71)."""
-    rest = np.asarray(rest, dtype=np.float32)
-    rest_padded = rest[np.arange(fingers) % len(rest)]
-    call = max(BOUND_CALL, bucket(len(candidates)))
-    blocks = np.int32(-(-len(candidates) // BOUND_BLOCK))
-    # every argument 32-bit, so that the executable is the same with or without x64
-    points = np.resize(candidates, call).astype(np.int32)
-    args = (points, directions.astype(np.float32), rest_padded, blocks)
-    out = np.asarray(compilation.run(_first_pass_kernel, table_device, *args))
-    return out[: len(candidates), : len(rest)].astype(float)
+def _first_pass(tables, candidates, directions, rest):
+    """The first pass over every candidate: (C, J) float32 bounds over a few (K, 6)
+    directions, as NumPy float64, from the polygon form (bound_loops.polygon_bounds), or from
+    the float32 table where there is none (bound_loops.bounds, every direction). Before the
+    margin."""
+    points = np.asarray(candidates, dtype=np.int64)
+    directions = np.ascontiguousarray(directions, dtype=np.float32)
+    rest = np.ascontiguousarray(rest, dtype=np.float32)
+    if tables.polygons is None:
+        least = np.full(len(directions), -np.inf, np.float32)
+        out = bound_loops.bounds(tables.fast, points, directions, rest, least)
+    else:
+        out = bound_loops.polygon_bounds(tables.polygons, tables.terms, points, directions, rest)
+    return out.astype(float)
 
 
 def _deciding_directions(tables, candidates, rows, directions, rest, count, order):
@@ -328,9 +310,7 @@ def candidate_bounds(
         deciding = _deciding_directions(
             tables, candidates, rows, directions, rest, BOUND_FIRST_PASS, order
         )
-        fast = _first_pass(
-            tables.fast_device, candidates[rows], directions[deciding], rest[:, deciding], len(own)
-        )
+        fast = _first_pass(tables, candidates[rows], directions[deciding], rest[:, deciding])
         fast += tables.margin
         if bounds is None:  # rows is every candidate (no (C, J) copy: 2.3 % of a W6 iteration)
             bounds = fast

@@ -11,9 +11,16 @@ Each support product is w_0 u_0 followed by fused multiply-adds of the other fiv
 in order (llvm.fma, exactly rounded on any CPU). That is the arithmetic of XLA's CPU dot on
 this machine, which computed these bounds before: the loops gave the same numbers bit for bit
 (float32 and float64) on every bound of ten W6 restarts, so the search takes the same swaps.
-They have no per-call cost besides their work (an XLA call cost about 50 us more). Frictional
-Algorithm 2 uses them for its exact bounds and its deciding directions; its float32 first pass
-over every candidate stays an XLA kernel (`alg2_hull._first_pass`), whose product was faster.
+Frictional Algorithm 2 uses them for its exact bounds and its deciding directions.
+
+Its float32 first pass over every candidate, whose bounds are only ceilings (raised by a
+margin, so that any rounding will do), uses the polygon form of a contact's wrenches instead:
+the m edges of a linearised cone map to w_e = o + cos θ_e a + sin θ_e b (θ_e = 2πe/m, a planar
+m-gon, `polygon_facets`), so w_e·u = o·u + cos θ_e a·u + sin θ_e b·u, three products a
+direction rather than m (`polygon_bounds`). Written out for up to POLYGON_TERMS edges, one
+step of it is a single loop over the lanes: on the YCB drill's 8,000 candidates and 64
+directions it took 0.42 ms against 1.0 for the XLA kernel it replaced and 1.6 for `bounds`
+(session 29, one core, the same minute).
 """
 
 from __future__ import annotations
@@ -32,6 +39,10 @@ from numba.extending import intrinsic
 LANES = 64
 # Directions between two checks of whether the rest can still lower a block's bounds.
 CHECK_EVERY = 16
+# Cone edges that polygon_bounds writes out (a table with more uses `bounds`), and the columns
+# it lowers in one pass over the directions (more are taken in further passes).
+POLYGON_TERMS = 8
+POLYGON_COLUMNS = 4
 
 
 @intrinsic
@@ -171,3 +182,86 @@ def deciding(table, points, directions, rest, least):
     where = np.empty((len(points), rest.shape[0]), np.int64)
     _scan(table, points, directions, rest, least, low, where)
     return where
+
+
+def polygon_form(table, fit_rtol):
+    """A table's wrenches as polygons, for polygon_bounds: (N, 3, 6) float32 (o, a, b) of each
+    point, with table[:, e] = o + cos θ_e a + sin θ_e b (θ_e = 2πe/m), and (POLYGON_TERMS, 2)
+    float32 (cos θ_e, sin θ_e), the last edge repeated (a repeated maximand changes no
+    maximum). None where m > POLYGON_TERMS, or where a wrench lies farther than fit_rtol (of
+    the largest coordinate) from its polygon. One to three edges always fit exactly."""
+    table = np.asarray(table, dtype=np.float64)
+    edges = table.shape[1]
+    if edges > POLYGON_TERMS:
+        return None
+    theta = 2 * np.pi * np.arange(edges) / edges
+    g = np.stack([np.ones(edges), np.cos(theta), np.sin(theta)], axis=1)  # (m, 3)
+    polygons = np.einsum("je,nek->njk", np.linalg.pinv(g), table)
+    scale = np.max(np.abs(table))
+    for start in range(0, len(table), 1 << 12):  # the fit's check in blocks: no (N, m, 6) copy
+        part = slice(start, start + (1 << 12))
+        if np.max(np.abs(np.einsum("ej,njk->nek", g, polygons[part]) - table[part])) > (
+            fit_rtol * scale
+        ):
+            return None
+    terms = g[np.minimum(np.arange(POLYGON_TERMS), edges - 1), 1:]
+    return polygons.astype(np.float32), np.ascontiguousarray(terms, dtype=np.float32)
+
+
+@numba.njit(cache=True)
+def polygon_bounds(polygons, terms, points, directions, rest):
+    """(C, J) min_u max(rest[j, u], h_c(u)) for each of the (C,) points, h_c(u) from the
+    polygon form (polygon_form's arrays, float32; directions (U, 6) and rest (J, U) float32 too).
+
+    Per block of LANES points and POLYGON_COLUMNS columns, each direction is one loop over the
+    lanes: o·u, a·u and b·u, the eight terms' maximum, and the columns' minima. Every value of
+    it lives in registers, so LLVM vectorises it whole; split in two loops it took twice as long.
+    """
+    n_points, columns = len(points), rest.shape[0]
+    out = np.empty((n_points, columns), polygons.dtype)
+    block = np.empty((18, LANES), polygons.dtype)
+    low = np.empty((POLYGON_COLUMNS, LANES), polygons.dtype)
+    c0, c1, c2, c3 = terms[0, 0], terms[1, 0], terms[2, 0], terms[3, 0]
+    c4, c5, c6, c7 = terms[4, 0], terms[5, 0], terms[6, 0], terms[7, 0]
+    s0, s1, s2, s3 = terms[0, 1], terms[1, 1], terms[2, 1], terms[3, 1]
+    s4, s5, s6, s7 = terms[4, 1], terms[5, 1], terms[6, 1], terms[7, 1]
+    lanes = np.uint64(LANES)
+    for start in range(0, n_points, LANES):
+        count = min(LANES, n_points - start)
+        for t in range(LANES):  # the lanes after the last point repeat the first
+            i = points[start + t] if t < count else points[start]
+            for r in range(3):
+                for k in range(6):
+                    block[6 * r + k, t] = polygons[i, r, k]
+        for first in range(0, columns, POLYGON_COLUMNS):
+            low[:] = np.inf
+            for u in range(directions.shape[0]):
+                u0, u1, u2 = directions[u, 0], directions[u, 1], directions[u, 2]
+                u3, u4, u5 = directions[u, 3], directions[u, 4], directions[u, 5]
+                # a group past the last column repeats it (its minima are not read)
+                r0 = rest[min(first, columns - 1), u]
+                r1 = rest[min(first + 1, columns - 1), u]
+                r2 = rest[min(first + 2, columns - 1), u]
+                r3 = rest[min(first + 3, columns - 1), u]
+                for t in range(lanes):
+                    a = block[0, t] * u0 + block[1, t] * u1 + block[2, t] * u2
+                    a += block[3, t] * u3 + block[4, t] * u4 + block[5, t] * u5
+                    b = block[6, t] * u0 + block[7, t] * u1 + block[8, t] * u2
+                    b += block[9, t] * u3 + block[10, t] * u4 + block[11, t] * u5
+                    g = block[12, t] * u0 + block[13, t] * u1 + block[14, t] * u2
+                    g += block[15, t] * u3 + block[16, t] * u4 + block[17, t] * u5
+                    first_four = max(
+                        max(c0 * b + s0 * g, c1 * b + s1 * g), max(c2 * b + s2 * g, c3 * b + s3 * g)
+                    )
+                    last_four = max(
+                        max(c4 * b + s4 * g, c5 * b + s5 * g), max(c6 * b + s6 * g, c7 * b + s7 * g)
+                    )
+                    h = a + max(first_four, last_four)
+                    low[0, t] = min(low[0, t], max(r0, h))
+                    low[1, t] = min(low[1, t], max(r1, h))
+                    low[2, t] = min(low[2, t], max(r2, h))
+                    low[3, t] = min(low[3, t], max(r3, h))
+            for t in range(count):
+                for j in range(first, min(first + POLYGON_COLUMNS, columns)):
+                    out[start + t, j] = low[j - first, t]
+    return out

@@ -47,16 +47,12 @@ SUPPORT_DIRECTIONS = 32
 # Algorithm 1, seven frictionless fingers: restarts x points of completion masks held at once.
 MASK_BUDGET = 1 << 26
 
-# Frictional Algorithm 2 bounds: the rows made exact at a time as the search reaches them, and
-# the candidates per step of the first pass's XLA kernel (4,096 candidates and 64 directions
-# took 2.4 ms in steps of 128, 2.8 in steps of 1,024); its calls are padded to at least
-# BOUND_CALL candidates, to keep the compiled shapes few (bound_loops has its own sizes, beside
-# the loops they compile into). Then the directions of the first, cheap pass, the candidates
-# whose deciding directions choose them, and, per replaceable contact, the directions of the
-# NumPy prefilter before it (three fingers: the rests' ±u0 among them, which most candidates do
-# not straddle).
+# Frictional Algorithm 2 bounds: the rows made exact at a time as the search reaches them
+# (bound_loops has its own sizes, beside the loops they compile into). Then the directions of
+# the first, cheap pass, the candidates whose deciding directions choose them, and, per
+# replaceable contact, the directions of the NumPy prefilter before it (three fingers: the
+# rests' ±u0 among them, which most candidates do not straddle).
 BOUND_BLOCK = 128
-BOUND_CALL = 4096
 BOUND_FIRST_PASS = 64
 DECIDING_SAMPLE = 64
 PREFILTER_DIRECTIONS = 4
