@@ -162,9 +162,16 @@ def test_frictional_pruning_changes_no_path(request, name, fingers, mu, monkeypa
     def sorted_up_front(rows, ceilings, exact, n_cols, floor):
         bounds = exact(rows).ravel()
         flat = (rows[:, None] * n_cols + np.arange(n_cols)).ravel()
-        for i in np.lexsort((flat, -bounds)):
-            if bounds[i] > floor:
-                yield int(flat[i]), float(bounds[i])
+        by = np.lexsort((flat, -bounds))
+        by = by[bounds[by] > floor]
+        given = [0]
+
+        def take(size):  # in_bound_order's batches, from the pairs sorted up front
+            part = by[given[0] : given[0] + size]
+            given[0] += len(part)
+            return flat[part], bounds[part]
+
+        return take
 
     proofs = []
 

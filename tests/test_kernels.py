@@ -8,6 +8,8 @@ Qhull (a bound must never be below the quality), `alg2_hull.in_bound_order` agai
 stable argsort, and Algorithm 2 with and without the cut directions carried between iterations.
 """
 
+import itertools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -617,11 +619,24 @@ def test_first_of_each_row_is_np_uniques_first_occurrences(knight):
     np.testing.assert_array_equal(alg2_hull._first_of_each(shared), [0, 1])
 
 
+def _pairs(take, sizes=(1, 3, 8, 50)):
+    """Every (flat, bound) pair that in_bound_order's take(size) gives, asked for in batches of
+    the sizes in turn."""
+    got = []
+    for size in itertools.cycle(sizes):
+        flats, bounds = take(size)
+        assert len(flats) == len(bounds) <= size
+        got += list(zip(flats.tolist(), bounds.tolist()))
+        if len(flats) < size:
+            assert len(take(size)[0]) == 0  # a batch short of its size is the last
+            return got
+
+
 @pytest.mark.parametrize("shape", [(7, 3), (400, 4), (3000, 2)])
 def test_in_bound_order_is_a_stable_argsort_made_lazily(shape):
     """The candidates come in the order of NumPy's stable argsort of their exact bounds (ties,
-    many here, in index order), those at or below the floor never, and a search that stops
-    early has made few rows exact."""
+    many here, in index order), in batches of any size, those at or below the floor never, and
+    a search that stops early has made few rows exact."""
     rng = np.random.default_rng(shape[0])
     n_rows, n_cols = shape
     bounds = rng.integers(0, 50, shape).astype(float) / 7  # many exact ties
@@ -633,7 +648,7 @@ def test_in_bound_order_is_a_stable_argsort_made_lazily(shape):
         return bounds[rows]
 
     def order(rows, floor):
-        return list(alg2_hull.in_bound_order(rows, ceilings[rows], exact, n_cols, floor))
+        return _pairs(alg2_hull.in_bound_order(rows, ceilings[rows], exact, n_cols, floor))
 
     rows = np.arange(n_rows)
     want = np.argsort(-bounds, axis=None, kind="stable")
@@ -642,14 +657,25 @@ def test_in_bound_order_is_a_stable_argsort_made_lazily(shape):
     np.testing.assert_array_equal([b for _, b in got], bounds.ravel()[want])
     assert sorted(made) == list(range(n_rows))  # each row made exact once
     made.clear()
-    first = next(alg2_hull.in_bound_order(rows, ceilings, exact, n_cols, -np.inf))
-    assert first == got[0]
+    first = alg2_hull.in_bound_order(rows, ceilings, exact, n_cols, -np.inf)(1)
+    assert (first[0].tolist(), first[1].tolist()) == ([got[0][0]], [got[0][1]])
     assert len(made) < n_rows or n_rows <= 128
     # a floor, and rows given in another order, a subset: the same order of what is left
     floor = np.median(bounds)
     subset = rng.permutation(n_rows)[: max(1, n_rows // 2)]
     keep = np.isin(want // n_cols, subset) & (bounds.ravel()[want] > floor)
     np.testing.assert_array_equal([f for f, _ in order(subset, floor)], want[keep])
+
+
+def _batches(pairs):
+    """A take(size) that gives the (flat, bound) pairs in turn, as in_bound_order's does."""
+    pairs = iter(pairs)
+
+    def take(size):
+        batch = list(itertools.islice(pairs, size))
+        return np.array([f for f, _ in batch], np.int64), np.array([b for _, b in batch])
+
+    return take
 
 
 def test_uncut_yields_what_checking_each_pair_in_turn_yields():
@@ -697,7 +723,7 @@ def test_uncut_yields_what_checking_each_pair_in_turn_yields():
     cuts = alg2_hull._Cuts(own, facet_contacts)
     cuts.add(first, 0.5)
     fast = walk(
-        alg2_hull._uncut(iter(order), n_cols, cuts, candidate_wrenches, lambda: limit, reaches),
+        alg2_hull._uncut(_batches(order), n_cols, cuts, candidate_wrenches, lambda: limit, reaches),
         cuts,
     )
 

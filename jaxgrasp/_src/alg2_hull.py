@@ -19,8 +19,6 @@ H0 to give force closure at all. Those two directions join the bound's.
 
 from __future__ import annotations
 
-import heapq
-import itertools
 import typing
 
 import numba
@@ -337,47 +335,54 @@ def candidate_bounds(
 
 
 def in_bound_order(rows, ceilings, exact, n_cols, floor):
-    """Yields (flat index, bound), flat = row * n_cols + j, in descending order of the exact
-    bounds of `rows` above `floor` (ties in index order, as np.argsort(-bounds, kind="stable")),
-    computing them only when their ceilings could reach the top.
+    """The (flat index, bound) pairs of `rows`, flat = row * n_cols + j, in descending order of
+    their exact bounds above `floor` (ties in index order, as np.argsort(-bounds,
+    kind="stable")), computing those only when their ceilings could reach the top: a function
+    take(size) -> (flats (K,) int64, bounds (K,)), the next K = size pairs (fewer only at the
+    end).
 
     Args:
       rows: (P,) row indices; ceilings: (P, J) upper bounds on their exact bounds, to
         BOUND_SLACK (exact() may compute them otherwise than the ceilings were, so they may
         differ in the last bit); exact(rows) -> (len(rows), J); floor: bounds at or below it
-        are never yielded.
+        are never given.
 
-    Rows are made exact BOUND_BLOCK at a time in order of their highest ceiling, while that
-    ceiling is within BOUND_SLACK of the highest exact bound not yet yielded: a row below it
-    can hold nothing that comes earlier. Each block is sorted once; a heap holds the head of
-    each block.
+    Rows are made exact BOUND_BLOCK at a time in order of their highest ceiling, until `size`
+    of the exact bounds not yet given are above the next row's ceiling plus BOUND_SLACK (or no
+    row is left above the floor): a row below that ceiling holds nothing that comes before
+    them. The bounds made and not yet given are kept sorted, each block merged in by one
+    lexsort, so a batch costs a few NumPy calls (a heap of each block's head, a pair at a time,
+    took 0.6 ms of a 7 ms W6 iteration).
     """
     highest = _short_max(ceilings)
     order = np.argsort(-highest, kind="stable")
-    pool, highest = rows[order], highest[order]
-    made, blocks, heap = 0, [], []  # heap: (-bound, flat, block, position) of each block's head
-    while True:
-        while (
-            made < len(pool)
-            and highest[made] + BOUND_SLACK > floor
-            and (not heap or highest[made] + BOUND_SLACK >= -heap[0][0])
-        ):
+    pool, highest = rows[order] * n_cols, highest[order] + BOUND_SLACK
+    columns = np.arange(n_cols)
+    state = {"made": 0, "bounds": np.zeros(0), "flats": np.zeros(0, np.int64)}
+
+    def take(size):
+        while True:
+            made, bounds = state["made"], state["bounds"]
+            frontier = highest[made] if made < len(pool) else -np.inf
+            if frontier <= floor:
+                frontier = -np.inf  # no row left that could pass the floor
+            ready = len(bounds) - np.searchsorted(bounds[::-1], frontier, side="right")
+            if ready >= size or frontier == -np.inf:
+                break
             block = pool[made : made + BOUND_BLOCK]
-            made += len(block)
-            bounds = exact(block).ravel()
-            flats = (block[:, None] * n_cols + np.arange(n_cols)).ravel()
-            keep = bounds > floor
-            bounds, flats = bounds[keep], flats[keep]
-            if len(bounds):
-                by = np.lexsort((flats, -bounds))
-                blocks.append((bounds[by].tolist(), flats[by].tolist()))
-                heapq.heappush(heap, (-blocks[-1][0][0], blocks[-1][1][0], len(blocks) - 1, 0))
-        if not heap:
-            return
-        bound, flat, k, i = heapq.heappop(heap)
-        if i + 1 < len(blocks[k][0]):
-            heapq.heappush(heap, (-blocks[k][0][i + 1], blocks[k][1][i + 1], k, i + 1))
-        yield flat, -bound
+            state["made"] = made + len(block)
+            new = exact(block // n_cols).ravel()
+            keep = new > floor
+            flats = np.concatenate([state["flats"], (block[:, None] + columns).ravel()[keep]])
+            bounds = np.concatenate([bounds, new[keep]])
+            by = np.lexsort((flats, -bounds))
+            state["bounds"], state["flats"] = bounds[by], flats[by]
+        k = min(size, ready)
+        flats, bounds = state["flats"], state["bounds"]
+        state["flats"], state["bounds"] = flats[k:], bounds[k:]
+        return flats[:k], bounds[:k]
+
+    return take
 
 
 class _Cuts:
@@ -419,28 +424,28 @@ class _Cuts:
         return support_loops.cut_bounds(wrenches, cols, self.directions, self.rest, start)
 
 
-def _uncut(order, n_cols, cuts, candidate_wrenches, limit, reaches):
-    """Yields the (flat index, bound) pairs of `order` that the cuts do not rule out, until a
-    bound cannot reach (reaches(bound) is False: the bounds come in descending order, so no
-    later one can).
+def _uncut(take, n_cols, cuts, candidate_wrenches, limit, reaches):
+    """Yields the (flat index, bound) pairs that take(size) gives (in_bound_order's batches)
+    and the cuts do not rule out, until a bound cannot reach (reaches(bound) is False: the
+    bounds come in descending order, so no later one can).
 
     A pair is ruled out when its cut bound over every direction `cuts` holds when the search
     comes to it is at or below limit(); both only grow as the search goes on, so a pair ruled
-    out stays so. The cut bounds are computed for a block of pairs at a time (8 first, as the
+    out stays so. The cut bounds are computed for a batch of pairs at a time (8 first, as the
     search often stops there, doubling to CUT_BLOCK), brought up to date with the directions
     added since for the pairs not yet passed, and the pairs ruled out passed over in one step
     (on three fingers most pairs the search reaches are).
     """
     size = 8
     while True:
-        items = list(itertools.islice(order, size))
-        if not items:
+        flats, bounds = take(size)
+        if len(flats) == 0:
             return
         size = min(2 * size, CUT_BLOCK)
-        c, cols = np.divmod(np.array([flat for flat, _ in items], dtype=np.int64), n_cols)
+        c, cols = np.divmod(flats, n_cols)
         wrenches = candidate_wrenches[c]
         values, seen, i = cuts.bounds(wrenches, cols), len(cuts.directions), 0
-        while i < len(items):
+        while i < len(flats):
             if len(cuts.directions) > seen:  # directions added since: the rest catch up
                 values[i:] = np.minimum(values[i:], cuts.bounds(wrenches[i:], cols[i:], seen))
                 seen = len(cuts.directions)
@@ -448,11 +453,11 @@ def _uncut(order, n_cols, cuts, candidate_wrenches, limit, reaches):
             if len(live) == 0:
                 break
             i += int(live[0])
-            if not reaches(items[i][1]):
+            if not reaches(bounds[i]):
                 return
-            yield items[i]
+            yield int(flats[i]), float(bounds[i])
             i += 1
-        if not reaches(items[-1][1]):
+        if not reaches(bounds[-1]):
             return
 
 
@@ -538,14 +543,14 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
         # taken out of each block before it is made exact: that emptied 1 of 424 blocks on the
         # YCB drill, 9 of 407 with three fingers on the knight, and cost more than it saved
         # (without it, 1-3 % less CPU time with four fingers, the same with three).
-        order = in_bound_order(rows, ceilings, exact, len(facet_contacts), threshold)
+        take = in_bound_order(rows, ceilings, exact, len(facet_contacts), threshold)
 
         def reaches(bound):  # whether a bound can still win, or tie; every bound is above
             # threshold, so a candidate that cannot improve never ties
             return bound >= best_q * (1 - 2 * TIE_RTOL) if tied else bound > best_q
 
         for flat, _ in _uncut(
-            order,
+            take,
             len(facet_contacts),
             cuts,
             candidate_wrenches,
