@@ -271,3 +271,50 @@ def test_cone_classification_is_numpys_on_every_point(knight, fingers, mu):
                 np.testing.assert_array_equal(k2[sure], c2[sure])
             assert c2_any.any() or c1[~np.isin(np.arange(len(c1)), base)].any()
             tried += 1
+
+
+@pytest.mark.parametrize("fingers,mu,edges", [(4, 0.2, 8), (4, 0.5, 5), (8, 0.0, 1)])
+def test_cone_screen_keeps_every_point_the_exact_test_keeps(knight, fingers, mu, edges):
+    """The compiled screen (float32, on the polygon form that contact.polygon_wrenches builds
+    from points and normals) is NumPy's float64 screen against the same few facets, but for
+    points within its rounding of a threshold, and it keeps every point that the test against
+    all the facets puts in C1 or C2."""
+    from jaxgrasp._src import cone_screen, hull
+    from jaxgrasp._src.contact import object_wrenches, polygon_wrenches
+    from jaxgrasp._src.sizes import CONE_SCREEN_FACETS
+    from jaxgrasp._src.tolerances import CLASSIFY_TOL, CONE_SCREEN_SLACK
+
+    model = jg.ContactModel(fingers, mu=mu, cone_edges=max(edges, 3))
+    table = object_wrenches(knight, model)
+    assert table.shape[1] == edges
+    o, a, b = np.moveaxis(
+        polygon_wrenches(knight.points, knight.normals, knight.center, knight.torque_scale, model),
+        1,
+        0,
+    )
+    theta = 2 * np.pi * np.arange(edges) / edges
+    rebuilt = o[:, None] + np.cos(theta)[:, None] * a[:, None] + np.sin(theta)[:, None] * b[:, None]
+    np.testing.assert_allclose(rebuilt, table, rtol=0, atol=1e-12)
+    form = cone_screen.screen_form(knight, model)
+    rng = np.random.default_rng(edges)
+    screened, dropped = 0, 0
+    while screened < 3:
+        base = rng.choice(knight.n_points, fingers - 1, replace=False)
+        facets = hull.cone_facets(table[base].reshape(-1, 6))
+        if facets is None or len(facets[0]) == 0:
+            continue
+        normals = facets[0]  # (seven frictionless contacts' cone has fewer facets than a screen)
+        few = normals[np.linspace(0, len(normals) - 1, CONE_SCREEN_FACETS).astype(np.int64)]
+        kept = cone_screen.screen(form, few)
+        d = table @ few.T  # (N, m, F)
+        slack = CONE_SCREEN_SLACK + form.rounding
+        inside = d.max(axis=(1, 2)) - CLASSIFY_TOL
+        beyond = d.min(axis=2).max(axis=1) - CLASSIFY_TOL
+        want = (inside < slack) | (beyond > -slack)
+        sure = (np.abs(inside - slack) > form.rounding) & (np.abs(beyond + slack) > form.rounding)
+        np.testing.assert_array_equal(kept[sure], want[sure])
+        c1, c2_any, _, unsure = numpy_cone_classes(table, base, normals, None)
+        assert not np.any((c1 | c2_any) & ~unsure & ~kept)
+        dropped += int(np.sum(~kept))
+        screened += 1
+    assert dropped > 0  # the screen left some points out

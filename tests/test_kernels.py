@@ -17,7 +17,7 @@ import pytest
 from reference import ref_quality
 
 import jaxgrasp as jg
-from jaxgrasp._src import alg2, alg2_hull, bound_loops, swap_blocks
+from jaxgrasp._src import alg2, alg2_hull, bound_loops, polygon_facets, swap_blocks
 from jaxgrasp._src.contact import object_wrenches
 from jaxgrasp._src.hull import closest_facet, hull
 from jaxgrasp._src.quality import simplex_facets
@@ -996,7 +996,7 @@ def test_polygon_first_pass_is_the_support_bound_for_any_edges_and_columns(knigh
         got = alg2_hull._first_pass(tables, candidates, directions, rest)
         np.testing.assert_allclose(got, reference, rtol=0, atol=tables.margin / 10)
     wide = object_wrenches(knight, jg.ContactModel(4, mu=0.4, cone_edges=12))
-    assert bound_loops.polygon_form(wide, 1e-12) is None
+    assert polygon_facets.polygon_form(wide) is None
     bent = table.copy()
     bent[0, -1] *= 1.01  # one wrench off its polygon (with one to three edges there is none)
-    assert (bound_loops.polygon_form(bent, 1e-12) is None) == (edges > 3)
+    assert (polygon_facets.polygon_form(bent) is None) == (edges > 3)

@@ -7,8 +7,9 @@ S nearest to it in wrench space, and the search goes on.
 
 Seven frictionless contacts: S is a 6x6 basis, cone coordinates λ = S^-T w come from one inverse,
 and the whole loop runs in JAX (lax.while_loop; restarts in chunks through lax.map).
-Otherwise cone(S) has facets that Qhull finds (hull of S ∪ {O}); a jitted kernel screens every
-point against a few of them, and another classifies the points left against all.
+Otherwise cone(S) has facets that Qhull finds (hull of S ∪ {O}); a compiled loop screens every
+point against a few of them (`cone_screen`; a jitted kernel for three fingers, whose cone is
+flat), and a jitted kernel classifies the points left against all.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 # (SciPy: imported in the functions that use it, as importing it takes 0.3-0.5 s of a command.)
-from jaxgrasp._src import batching, compilation, progress
+from jaxgrasp._src import batching, compilation, cone_screen, progress
 from jaxgrasp._src.checks import check_choice, check_count
 from jaxgrasp._src.contact import (
     ContactModel,
@@ -351,12 +352,12 @@ _initial_jit = jax.jit(
 )
 
 
-def classify_against_cone(obj, model, base, mode, surface=None):
+def classify_against_cone(obj, model, base, mode, held=None):
     """Algorithm 1's classification of every point against cone(S), S = the base's wrenches.
 
     Args:
       obj: a GraspObject; model: a frictional ContactModel; base: (k,) contacts of S;
-      mode: "any" or "all"; surface: the object's _Surface, when the caller holds one.
+      mode: "any" or "all"; held: _held(obj, model), when the caller holds it.
     Returns:
       (c1, c2), (N,) bool: contacts wholly in cone(S) (S itself included), and the contacts
       that complete S to an FC grasp.
@@ -378,7 +379,7 @@ def classify_against_cone(obj, model, base, mode, surface=None):
                 side < -CLASSIFY_TOL, axis=1
             )
         return in_s, both & ~in_s
-    surface = _surface(obj) if surface is None else surface
+    surface, form = _held(obj, model) if held is None else held
     padded = jnp.asarray(np.resize(normals, (bucket(len(normals)), 6)))
     every = np.arange(len(surface.points))
     if u is None:
@@ -389,9 +390,17 @@ def classify_against_cone(obj, model, base, mode, surface=None):
         screen = None
         if len(normals) > 2 * CONE_SCREEN_FACETS:  # CONE_SCREEN_FACETS spread over Qhull's list
             spread = np.linspace(0, len(normals) - 1, CONE_SCREEN_FACETS).astype(np.int64)
-            screen = compilation.run(
-                _classify_cone, surface, normals[spread], every, CONE_SCREEN_SLACK, static=(model,)
-            )[:2]
+            if form is not None:  # the compiled screen on the polygon form (cone_screen)
+                screen = (cone_screen.screen(form, normals[spread]),)
+            else:
+                screen = compilation.run(
+                    _classify_cone,
+                    surface,
+                    normals[spread],
+                    every,
+                    CONE_SCREEN_SLACK,
+                    static=(model,),
+                )[:2]
     else:
         u = jnp.asarray(u)
 
@@ -419,16 +428,16 @@ def classify_against_cone(obj, model, base, mode, surface=None):
     return c1, c2_any if mode == "any" else c2_all
 
 
-def _cone_search(obj, model, surface, key, size, mode, max_iter):
+def _cone_search(obj, model, held, key, size, mode, max_iter):
     """One restart of the general case on the host: Qhull per iteration, JAX classification.
-    surface: the object's _Surface, one device copy shared by every restart."""
+    held: _held(obj, model), shared by every restart (one device copy of the surface)."""
     n_points = obj.n_points
     step_key = _split(key)[1]
     base = np.asarray(compilation.run(_initial_jit, key, static=(n_points, size)))
     explored = np.zeros(n_points, bool)
     iteration = 0
     while True:
-        c1, c2 = classify_against_cone(obj, model, base, mode, surface)
+        c1, c2 = classify_against_cone(obj, model, base, mode, held)
         explored |= c1
         if c2.any():
             return base, c2, iteration, FOUND
@@ -642,7 +651,7 @@ def _cone_restarts(obj, model, keys, size, mode, max_iter):
     """Every other model: one host loop per restart (Qhull per iteration), on every core
     (helper processes for many restarts: the loops hold the GIL much of the time, and two
     threads ran 100 restarts of the knight with four fingers only 1.45 times faster than one)."""
-    _SURFACE[:] = [obj, _surface(obj)]  # for this process; helpers make theirs
+    _HELD[:] = [(obj, model), _held(obj, model)]  # for this process; helpers make theirs
     try:
         runs = batching.spread(
             _cone_restart,
@@ -651,21 +660,30 @@ def _cone_restarts(obj, model, keys, size, mode, max_iter):
             lambda: progress.report(1),
         )
     finally:
-        _SURFACE[:] = [None, None]
+        _HELD[:] = [None, None]
     base, c2, iterations, status = (np.array(x) for x in zip(*runs))
     return base, [np.flatnonzero(row) for row in c2], iterations, status
 
 
-_SURFACE = [None, None]  # (object, its _Surface) of the run in progress
+_HELD = [None, None]  # ((object, model), _held(object, model)) of the run in progress
+
+
+def _held(obj, model):
+    """What every classification of a run reads: the object's _Surface (on the device), and
+    the polygon form of its wrenches for the screen (cone_screen.screen_form; None for three
+    fingers, whose flat screen is another, or more than eight cone edges)."""
+    form = None if model.fingers <= 3 else cone_screen.screen_form(obj, model)
+    return _surface(obj), form
 
 
 def _cone_restart(shared, key):
     """One restart of the cone search; shared = (obj, model, size, mode, max_iter)."""
     obj, model, size, mode, max_iter = shared
     with jax.enable_x64(True):
-        if _SURFACE[0] is not obj:  # a helper process: its first restart makes it
-            _SURFACE[:] = [obj, _surface(obj)]
-        return _cone_search(obj, model, _SURFACE[1], key, size, mode, max_iter)
+        run = _HELD[0]
+        if run is None or run[0] is not obj or run[1] != model:  # a helper's first restart
+            _HELD[:] = [(obj, model), _held(obj, model)]
+        return _cone_search(obj, model, _HELD[1], key, size, mode, max_iter)
 
 
 def _assemble(base, completions, iterations, status, keys):

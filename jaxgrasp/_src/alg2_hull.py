@@ -175,7 +175,7 @@ class BoundTables(typing.NamedTuple):
     """The (N, m, 6) wrench table for the bounds: float64 for the exact ones, and float32 for
     the deciding directions and the first pass over every candidate, whose bounds are raised by
     `margin` so that they stay upper bounds on the exact ones. The first pass reads the
-    table's polygon form (bound_loops.polygon_form: (N, 3, 6) polygons and their (8, 2) terms),
+    table's polygon form (polygon_facets.polygon_form: (N, 3, 6) polygons and their (8, 2) terms),
     or, for a table not of that form, the float32 table (both None)."""
 
     exact: np.ndarray
@@ -194,7 +194,7 @@ def bound_tables(table):
     F32_BOUND_RTOL |w| is 1e-5 |w|."""
     table = np.ascontiguousarray(table, dtype=np.float64)
     scale = float(np.max(np.linalg.norm(table, axis=-1)))
-    polygons, terms = bound_loops.polygon_form(table, polygon_facets.FIT_RTOL) or (None, None)
+    polygons, terms = polygon_facets.polygon_form(table) or (None, None)
     return BoundTables(table, table.astype(np.float32), polygons, terms, F32_BOUND_RTOL * scale)
 
 

@@ -16,8 +16,8 @@ Frictional Algorithm 2 uses them for its exact bounds and its deciding direction
 Its float32 first pass over every candidate, whose bounds are only ceilings (raised by a
 margin, so that any rounding will do), uses the polygon form of a contact's wrenches instead:
 the m edges of a linearised cone map to w_e = o + cos θ_e a + sin θ_e b (θ_e = 2πe/m, a planar
-m-gon, `polygon_facets`), so w_e·u = o·u + cos θ_e a·u + sin θ_e b·u, three products a
-direction rather than m (`polygon_bounds`). Written out for up to POLYGON_TERMS edges, one
+m-gon, `polygon_facets.polygon_form`), so w_e·u = o·u + cos θ_e a·u + sin θ_e b·u, three products a
+direction rather than m (`polygon_bounds`). Written out for up to eight edges, one
 step of it is a single loop over the lanes: on the YCB drill's 8,000 candidates and 64
 directions it took 0.42 ms against 1.0 for the XLA kernel it replaced and 1.6 for `bounds`
 (session 29, one core, the same minute).
@@ -39,9 +39,8 @@ from numba.extending import intrinsic
 LANES = 64
 # Directions between two checks of whether the rest can still lower a block's bounds.
 CHECK_EVERY = 16
-# Cone edges that polygon_bounds writes out (a table with more uses `bounds`), and the columns
-# it lowers in one pass over the directions (more are taken in further passes).
-POLYGON_TERMS = 8
+# The columns polygon_bounds lowers in one pass over the directions (more are taken in further
+# passes); the cone edges it writes out are polygon_facets.POLYGON_TERMS.
 POLYGON_COLUMNS = 4
 
 
@@ -184,34 +183,11 @@ def deciding(table, points, directions, rest, least):
     return where
 
 
-def polygon_form(table, fit_rtol):
-    """A table's wrenches as polygons, for polygon_bounds: (N, 3, 6) float32 (o, a, b) of each
-    point, with table[:, e] = o + cos θ_e a + sin θ_e b (θ_e = 2πe/m), and (POLYGON_TERMS, 2)
-    float32 (cos θ_e, sin θ_e), the last edge repeated (a repeated maximand changes no
-    maximum). None where m > POLYGON_TERMS, or where a wrench lies farther than fit_rtol (of
-    the largest coordinate) from its polygon. One to three edges always fit exactly."""
-    table = np.asarray(table, dtype=np.float64)
-    edges = table.shape[1]
-    if edges > POLYGON_TERMS:
-        return None
-    theta = 2 * np.pi * np.arange(edges) / edges
-    g = np.stack([np.ones(edges), np.cos(theta), np.sin(theta)], axis=1)  # (m, 3)
-    polygons = np.einsum("je,nek->njk", np.linalg.pinv(g), table)
-    scale = np.max(np.abs(table))
-    for start in range(0, len(table), 1 << 12):  # the fit's check in blocks: no (N, m, 6) copy
-        part = slice(start, start + (1 << 12))
-        if np.max(np.abs(np.einsum("ej,njk->nek", g, polygons[part]) - table[part])) > (
-            fit_rtol * scale
-        ):
-            return None
-    terms = g[np.minimum(np.arange(POLYGON_TERMS), edges - 1), 1:]
-    return polygons.astype(np.float32), np.ascontiguousarray(terms, dtype=np.float32)
-
-
 @numba.njit(cache=True)
 def polygon_bounds(polygons, terms, points, directions, rest):
     """(C, J) min_u max(rest[j, u], h_c(u)) for each of the (C,) points, h_c(u) from the
-    polygon form (polygon_form's arrays, float32; directions (U, 6) and rest (J, U) float32 too).
+    polygon form (polygon_facets.polygon_form's arrays, float32, eight terms; directions (U, 6)
+    and rest (J, U) float32 too).
 
     Per block of LANES points and POLYGON_COLUMNS columns, each direction is one loop over the
     lanes: o·u, a·u and b·u, the eight terms' maximum, and the columns' minima. Every value of

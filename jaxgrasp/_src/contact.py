@@ -125,6 +125,18 @@ def primitive_wrenches(points, normals, center, torque_scale, model: ContactMode
     return xp.concatenate([s, xp.cross(arm, s) / torque_scale], axis=-1)
 
 
+def polygon_wrenches(points, normals, center, torque_scale, model: ContactModel):
+    """(..., 3, 6) float64 (o, a, b) of each frictional contact, with its primitive wrenches
+    w_e = o + cos θ_e a + sin θ_e b (θ_e = 2πe/m, to rounding): edge_directions' s_e is
+    (n + μ (cos θ_e t1 + sin θ_e t2)) / sqrt(1 + μ²), and a wrench is linear in its force.
+    The polygon form (`polygon_facets.polygon_form`) without the (..., m, 6) wrenches."""
+    t1, t2 = tangent_basis(normals)
+    scale = 1.0 / np.sqrt(1.0 + model.mu**2)
+    forces = np.stack([normals * scale, t1 * (model.mu * scale), t2 * (model.mu * scale)], -2)
+    arm = (points - center)[..., None, :]
+    return np.concatenate([forces, np.cross(arm, forces) / torque_scale], axis=-1)
+
+
 def object_wrenches(obj, model: ContactModel):
     """(N, m, 6) float64: the primitive wrenches of every point of an object (NumPy)."""
     return primitive_wrenches(obj.points, obj.normals, obj.center, obj.torque_scale, model)

@@ -31,6 +31,9 @@ shape) and 0.45 a set through Qhull (`alg2_hull._rest_directions`; timeit, in se
 quick sitting). The bound needs no more: any unit direction gives one, and the results are
 Qhull's (tests/test_polygon_facets.py). A set not of the form above (a fit that leaves more
 than rounding, or wrenches that do not span R^6) is None, and the caller asks Qhull.
+
+`polygon_form` writes a whole wrench table in that form, (o, a, b) of each point, for the
+loops that read it: frictional Algorithm 2's float32 first pass (`bound_loops`).
 """
 
 from __future__ import annotations
@@ -51,6 +54,10 @@ FIT_RTOL = 1e-12
 # 0.13, 0.29 and 0.96 ms a set with 4, 8, 12, 16 and 24 edges, Qhull 0.065, 0.45, 1.3, 2.7 and
 # 8.4 ms (the knight's wrenches, three sets a call; session 27's quick sitting).
 MAX_EDGES = 24
+
+# Cone edges up to which polygon_form writes a table's terms out (the loops that read it are
+# written out for that many).
+POLYGON_TERMS = 8
 
 # A candidate is a facet when no wrench lies more than this outside it (wrench coordinates are
 # of order one); an edge's parameter may exceed 0 by this much (rounding) and still be tried.
@@ -229,3 +236,28 @@ def three_contact_facets(wrenches):
     n, facet = _candidate_facets(q, u, s, vt, vectors, columns, touched, edges)
     # (a hull in R^6 has at least seven facets: fewer found would be a case this misses)
     return [n[r][facet[r]] if fits[r] and facet[r].sum() > 6 else None for r in range(len(n))]
+
+
+def polygon_form(table, fit_rtol=FIT_RTOL):
+    """A table's wrenches as polygons (the first-pass bounds of frictional Algorithm 2, and
+    Algorithm 1's cone screen read them): (N, 3, 6) float32 (o, a, b) of each
+    point, with table[:, e] = o + cos θ_e a + sin θ_e b (θ_e = 2πe/m), and (POLYGON_TERMS, 2)
+    float32 (cos θ_e, sin θ_e), the last edge repeated (a repeated maximand changes no
+    maximum). None where m > POLYGON_TERMS, or where a wrench lies farther than fit_rtol (of
+    the largest coordinate) from its polygon. One to three edges always fit exactly."""
+    table = np.asarray(table, dtype=np.float64)
+    edges = table.shape[1]
+    if edges > POLYGON_TERMS:
+        return None
+    theta = 2 * np.pi * np.arange(edges) / edges
+    g = np.stack([np.ones(edges), np.cos(theta), np.sin(theta)], axis=1)  # (m, 3)
+    polygons = np.einsum("je,nek->njk", np.linalg.pinv(g), table)
+    scale = np.max(np.abs(table))
+    for start in range(0, len(table), 1 << 12):  # the fit's check in blocks: no (N, m, 6) copy
+        part = slice(start, start + (1 << 12))
+        if np.max(np.abs(np.einsum("ej,njk->nek", g, polygons[part]) - table[part])) > (
+            fit_rtol * scale
+        ):
+            return None
+    terms = g[np.minimum(np.arange(POLYGON_TERMS), edges - 1), 1:]
+    return polygons.astype(np.float32), np.ascontiguousarray(terms, dtype=np.float32)
