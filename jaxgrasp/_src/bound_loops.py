@@ -30,8 +30,6 @@ import numpy as np
 from llvmlite import ir
 from numba.extending import intrinsic
 
-from jaxgrasp._src.polygon_facets import polygon_products
-
 # Sizes here rather than in sizes.py: numba compiles them into the loops, and its cache of the
 # compiled loops is renewed when this file changes, not when another does.
 # Candidates a step: their gathered (6, m, LANES) wrenches stay in the L1 cache (12 KB in
@@ -222,7 +220,15 @@ def polygon_bounds(polygons, terms, points, directions, rest):
                 r2 = rest[min(first + 2, columns - 1), u]
                 r3 = rest[min(first + 3, columns - 1), u]
                 for t in range(lanes):
-                    a, b, g = polygon_products(block, t, u0, u1, u2, u3, u4, u5)
+                    # o·u, a·u, b·u, written out as in cone_screen too: a function
+                    # shared by the two files would go stale in numba's cache, which
+                    # is renewed only when the caller's own file changes
+                    a = block[0, t] * u0 + block[1, t] * u1 + block[2, t] * u2
+                    a += block[3, t] * u3 + block[4, t] * u4 + block[5, t] * u5
+                    b = block[6, t] * u0 + block[7, t] * u1 + block[8, t] * u2
+                    b += block[9, t] * u3 + block[10, t] * u4 + block[11, t] * u5
+                    g = block[12, t] * u0 + block[13, t] * u1 + block[14, t] * u2
+                    g += block[15, t] * u3 + block[16, t] * u4 + block[17, t] * u5
                     first_four = max(
                         max(c0 * b + s0 * g, c1 * b + s1 * g), max(c2 * b + s2 * g, c3 * b + s3 * g)
                     )

@@ -25,7 +25,7 @@ import numba
 import numpy as np
 
 from jaxgrasp._src.contact import polygon_wrenches
-from jaxgrasp._src.polygon_facets import POLYGON_TERMS, polygon_products
+from jaxgrasp._src.polygon_facets import POLYGON_TERMS
 from jaxgrasp._src.tolerances import CLASSIFY_TOL, CONE_SCREEN_SLACK, F32_BOUND_RTOL
 
 # Points a step: one vector of float32 lanes, so that the eight edges' running minima and the
@@ -98,7 +98,15 @@ def _screen(coordinates, terms, normals, inside, beyond):
             u0, u1, u2 = normals[f, 0], normals[f, 1], normals[f, 2]
             u3, u4, u5 = normals[f, 3], normals[f, 4], normals[f, 5]
             for t in range(lanes):
-                a, b, g = polygon_products(x, t, u0, u1, u2, u3, u4, u5)
+                # o·u, a·u, b·u, written out as in bound_loops.polygon_bounds too: a function
+                # shared by the two files would go stale in numba's cache, which
+                # is renewed only when the caller's own file changes
+                a = x[0, t] * u0 + x[1, t] * u1 + x[2, t] * u2
+                a += x[3, t] * u3 + x[4, t] * u4 + x[5, t] * u5
+                b = x[6, t] * u0 + x[7, t] * u1 + x[8, t] * u2
+                b += x[9, t] * u3 + x[10, t] * u4 + x[11, t] * u5
+                g = x[12, t] * u0 + x[13, t] * u1 + x[14, t] * u2
+                g += x[15, t] * u3 + x[16, t] * u4 + x[17, t] * u5
                 d0, d1 = a + c0 * b + s0 * g, a + c1 * b + s1 * g
                 d2, d3 = a + c2 * b + s2 * g, a + c3 * b + s3 * g
                 d4, d5 = a + c4 * b + s4 * g, a + c5 * b + s5 * g

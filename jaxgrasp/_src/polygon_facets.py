@@ -261,17 +261,3 @@ def polygon_form(table, fit_rtol=FIT_RTOL):
             return None
     terms = g[np.minimum(np.arange(POLYGON_TERMS), edges - 1), 1:]
     return polygons.astype(np.float32), np.ascontiguousarray(terms, dtype=np.float32)
-
-
-@numba.njit(inline="always")
-def polygon_products(x, t, u0, u1, u2, u3, u4, u5):
-    """(o·u, a·u, b·u) of lane t of a step's (18, lanes) polygon coordinates x (o, a, b by
-    rows) and the direction u: inlined into the loops that read the polygon form (numba's
-    inlining, so that each loop stays one loop LLVM vectorises whole)."""
-    a = x[0, t] * u0 + x[1, t] * u1 + x[2, t] * u2
-    a += x[3, t] * u3 + x[4, t] * u4 + x[5, t] * u5
-    b = x[6, t] * u0 + x[7, t] * u1 + x[8, t] * u2
-    b += x[9, t] * u3 + x[10, t] * u4 + x[11, t] * u5
-    g = x[12, t] * u0 + x[13, t] * u1 + x[14, t] * u2
-    g += x[15, t] * u3 + x[16, t] * u4 + x[17, t] * u5
-    return a, b, g
