@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 # (SciPy: imported in the functions that use it, as importing it takes 0.3-0.5 s of a command.)
-from jaxgrasp._src import batching, compilation, cone_screen, progress
+from jaxgrasp._src import batching, compilation, progress
 from jaxgrasp._src.checks import check_choice, check_count
 from jaxgrasp._src.contact import (
     ContactModel,
@@ -391,6 +391,8 @@ def classify_against_cone(obj, model, base, mode, held=None):
         if len(normals) > 2 * CONE_SCREEN_FACETS:  # CONE_SCREEN_FACETS spread over Qhull's list
             spread = np.linspace(0, len(normals) - 1, CONE_SCREEN_FACETS).astype(np.int64)
             if form is not None:  # the compiled screen on the polygon form (cone_screen)
+                from jaxgrasp._src import cone_screen
+
                 screen = (cone_screen.screen(form, normals[spread]),)
             else:
                 screen = compilation.run(
@@ -672,6 +674,10 @@ def _held(obj, model):
     """What every classification of a run reads: the object's _Surface (on the device), and
     the polygon form of its wrenches for the screen (cone_screen.screen_form; None for three
     fingers, whose flat screen is another, or more than eight cone edges)."""
+    # (imported here: numba, which it compiles with, imports SciPy, and importing jaxgrasp
+    # imports neither: each command pays for its imports)
+    from jaxgrasp._src import cone_screen
+
     form = None if model.fingers <= 3 else cone_screen.screen_form(obj, model)
     return _surface(obj), form
 
