@@ -276,8 +276,8 @@ def prefetch(obj: GraspObject, model: ContactModel, strategy: str, max_iter: int
     max_iter=max_iter) will run for a frictionless (simplex) model, in the background
     (compilation.prefetch): seven fingers' Algorithm 2 and qualities (one kernel each).
     synthesize calls it before Algorithm 1, beside which their loading (0.3-0.5 s from the
-    persistent cache) runs. (Frictional models have nothing to load ahead: their first pass's
-    kernel's shape depends on the run, and their compiled loops (numba) load on first use.)"""
+    persistent cache) runs. (Frictional models have nothing to load ahead: their Algorithm 2
+    is compiled loops (numba), which load on first use.)"""
     table = object_wrenches(obj, model)
     inputs = _simplex_inputs(table, _swap_blocks(obj, table))
     inputs = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), inputs)

@@ -25,7 +25,7 @@ import numba
 import numpy as np
 
 from jaxgrasp._src.contact import polygon_wrenches
-from jaxgrasp._src.polygon_facets import POLYGON_TERMS
+from jaxgrasp._src.polygon_facets import POLYGON_TERMS, polygon_terms
 from jaxgrasp._src.tolerances import CLASSIFY_TOL, CONE_SCREEN_SLACK, F32_BOUND_RTOL
 
 # Points a step: one vector of float32 lanes, so that the eight edges' running minima and the
@@ -57,10 +57,11 @@ def screen_form(obj, model):
     coordinates = np.concatenate(
         [coordinates, coordinates[-1:].repeat(-len(coordinates) % LANES, 0)]
     )
-    theta = 2 * np.pi * np.minimum(np.arange(POLYGON_TERMS), edges - 1) / edges
-    terms = np.stack([np.cos(theta), np.sin(theta)], axis=1).astype(np.float32)
     return ScreenForm(
-        np.ascontiguousarray(coordinates.T), terms, obj.n_points, F32_BOUND_RTOL * scale
+        np.ascontiguousarray(coordinates.T),
+        polygon_terms(edges),
+        obj.n_points,
+        F32_BOUND_RTOL * scale,
     )
 
 

@@ -32,8 +32,9 @@ quick sitting). The bound needs no more: any unit direction gives one, and the r
 Qhull's (tests/test_polygon_facets.py). A set not of the form above (a fit that leaves more
 than rounding, or wrenches that do not span R^6) is None, and the caller asks Qhull.
 
-`polygon_form` writes a whole wrench table in that form, (o, a, b) of each point, for the
-loops that read it: frictional Algorithm 2's float32 first pass (`bound_loops`).
+`polygon_form` writes a whole wrench table in that form, (o, a, b) of each point, for
+frictional Algorithm 2's float32 first pass (`bound_loops`), and `polygon_terms` the (cos θ_e,
+sin θ_e) that it and Algorithm 1's screen (`cone_screen`) write out.
 """
 
 from __future__ import annotations
@@ -238,13 +239,21 @@ def three_contact_facets(wrenches):
     return [n[r][facet[r]] if fits[r] and facet[r].sum() > 6 else None for r in range(len(n))]
 
 
+def polygon_terms(edges):
+    """(POLYGON_TERMS, 2) float32 (cos θ_e, sin θ_e), θ_e = 2πe/m for m = edges, the last
+    edge repeated after the m-th (a repeated maximand or minimand changes no maximum or
+    minimum): the terms the loops on the polygon form write out."""
+    theta = 2 * np.pi * np.minimum(np.arange(POLYGON_TERMS), edges - 1) / edges
+    return np.stack([np.cos(theta), np.sin(theta)], axis=1).astype(np.float32)
+
+
 def polygon_form(table, fit_rtol=FIT_RTOL):
-    """A table's wrenches as polygons (the first-pass bounds of frictional Algorithm 2, and
-    Algorithm 1's cone screen read them): (N, 3, 6) float32 (o, a, b) of each
-    point, with table[:, e] = o + cos θ_e a + sin θ_e b (θ_e = 2πe/m), and (POLYGON_TERMS, 2)
-    float32 (cos θ_e, sin θ_e), the last edge repeated (a repeated maximand changes no
-    maximum). None where m > POLYGON_TERMS, or where a wrench lies farther than fit_rtol (of
-    the largest coordinate) from its polygon. One to three edges always fit exactly."""
+    """A table's wrenches as polygons, for frictional Algorithm 2's first pass: (N, 3, 6)
+    float32 (o, a, b) of each point, with table[:, e] = o + cos θ_e a + sin θ_e b (θ_e =
+    2πe/m), and polygon_terms(m). None where m > POLYGON_TERMS, or where a wrench lies farther
+    than fit_rtol (of the largest coordinate) from its polygon. One to three edges always fit
+    exactly. (Algorithm 1's screen builds the same form from points and normals instead:
+    `contact.polygon_wrenches`.)"""
     table = np.asarray(table, dtype=np.float64)
     edges = table.shape[1]
     if edges > POLYGON_TERMS:
@@ -259,5 +268,4 @@ def polygon_form(table, fit_rtol=FIT_RTOL):
             fit_rtol * scale
         ):
             return None
-    terms = g[np.minimum(np.arange(POLYGON_TERMS), edges - 1), 1:]
-    return polygons.astype(np.float32), np.ascontiguousarray(terms, dtype=np.float32)
+    return polygons.astype(np.float32), polygon_terms(edges)
