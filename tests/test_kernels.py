@@ -970,6 +970,36 @@ def test_first_pass_bounds_are_float64_bounds_to_the_margin(knight):
     np.testing.assert_allclose(edges, reference, rtol=0, atol=tables.margin / 10)
 
 
+@pytest.mark.parametrize("edges", [1, 3, 8, 12])
+def test_beyond_is_the_float64_classification_of_every_point(knight, edges):
+    """Ω_C (alg2_hull._beyond: float32 on the polygon form, float64 where that cannot decide;
+    12 edges have no polygon form and use the table) is NumPy's float64 classification of
+    every point: on random planes, on a grasp hull's facets (whose own wrenches lie on them),
+    and on planes that put one point just beyond the tolerance and another just short of it,
+    far closer than float32 can tell apart."""
+    mu = 0.0 if edges == 1 else 0.4
+    model = jg.ContactModel(4 if mu else 8, mu=mu, cone_edges=max(edges, 3))
+    table = object_wrenches(knight, model)
+    tables = alg2_hull.bound_tables(table)
+    assert (tables.polygon_rows is None) == (edges > 8)
+    rng = np.random.default_rng(edges)
+    normals = rng.normal(size=(6, 6))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    planes = []
+    for e in normals:
+        heights = np.max(np.einsum("nek,k->ne", table, e), axis=1)
+        planes.append(np.append(e, -np.quantile(heights, 0.9)))
+        near, far = rng.choice(knight.n_points, 2, replace=False)
+        planes.append(np.append(e, 2 * CLASSIFY_TOL - heights[near]))  # near: just beyond
+        planes.append(np.append(e, 0.5 * CLASSIFY_TOL - heights[far]))  # far: just short
+    grasp = rng.choice(knight.n_points, 4 if mu else 8, replace=False)
+    planes += list(hull(table[grasp].reshape(-1, 6)).equations[:20])
+    for plane in planes:
+        heights = np.max(np.einsum("nek,k->ne", table, plane[:6]), axis=1) + plane[6]
+        assert np.min(np.abs(heights - CLASSIFY_TOL)) > 1e-13  # no point on the tolerance
+        np.testing.assert_array_equal(alg2_hull._beyond(tables, plane), heights > CLASSIFY_TOL)
+
+
 @pytest.mark.parametrize("edges", [1, 3, 5, 8])
 def test_polygon_first_pass_is_the_support_bound_for_any_edges_and_columns(knight, edges):
     """The polygon form holds the table's wrenches (one to three edges fit any wrenches, more

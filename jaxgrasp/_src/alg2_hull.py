@@ -176,12 +176,14 @@ class BoundTables(typing.NamedTuple):
     the deciding directions and the first pass over every candidate, whose bounds are raised by
     `margin` so that they stay upper bounds on the exact ones. The first pass reads the
     table's polygon form (polygon_facets.polygon_form: (N, 3, 6) polygons and their (8, 2) terms),
-    or, for a table not of that form, the float32 table (both None)."""
+    and Ω_C's classification the same with its coordinates as rows ((18, N) polygon_rows); a
+    table not of that form has neither (all three None), and they read the tables."""
 
     exact: np.ndarray
     fast: np.ndarray
     polygons: np.ndarray | None
     terms: np.ndarray | None
+    polygon_rows: np.ndarray | None
     margin: float
 
 
@@ -195,7 +197,34 @@ def bound_tables(table):
     table = np.ascontiguousarray(table, dtype=np.float64)
     scale = float(np.max(np.linalg.norm(table, axis=-1)))
     polygons, terms = polygon_facets.polygon_form(table) or (None, None)
-    return BoundTables(table, table.astype(np.float32), polygons, terms, F32_BOUND_RTOL * scale)
+    rows = None if polygons is None else np.ascontiguousarray(polygons.reshape(-1, 18).T)
+    fast = table.astype(np.float32)
+    return BoundTables(table, fast, polygons, terms, rows, F32_BOUND_RTOL * scale)
+
+
+def _beyond(tables, plane):
+    """(N,) whether each point has a wrench beyond the hyperplane `plane` (7,) by more than
+    CLASSIFY_TOL: Ω_C, for F_Q's plane.
+
+    In float32 on the polygon form (bound_loops.polygon_supports), where its rounding (under
+    the margin, as bound_tables says) cannot change the answer, and in float64 on the table
+    for the few points where it could (the grasp's own contacts on F_Q among them). Those
+    products may round otherwise than the BLAS product over the whole table that classified
+    every point before: they can differ only for a point within 1e-16 of the tolerance."""
+    if tables.polygon_rows is None:
+        return _heights(tables.exact, plane) > CLASSIFY_TOL
+    direction = plane[:6].astype(np.float32)
+    heights = bound_loops.polygon_supports(tables.polygon_rows, tables.terms, direction)
+    heights = heights.astype(float) + plane[6]
+    beyond = heights > CLASSIFY_TOL
+    unsure = np.flatnonzero(np.abs(heights - CLASSIFY_TOL) <= tables.margin)
+    beyond[unsure] = _heights(tables.exact[unsure], plane) > CLASSIFY_TOL
+    return beyond
+
+
+def _heights(wrenches, plane):
+    """(C,) the height max_e e·w_ce + d above the hyperplane (e, d) (7,) of (C, m, 6) wrenches."""
+    return _short_max((wrenches.reshape(-1, 6) @ plane[:6]).reshape(wrenches.shape[:2])) + plane[6]
 
 
 def _in_precision(table_j, directions, rest):
@@ -507,7 +536,6 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
     """
     edges = table.shape[1]
     tables = bound_tables(table) if tables is None else tables
-    wrench_rows = np.ascontiguousarray(table.reshape(-1, 6).T)  # (6, N m), for Ω_C
     grasp = np.array(grasp)
     current = quality_hull(table[grasp].reshape(-1, 6))
     quality = ball_radius(current)
@@ -515,10 +543,7 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
     carried = np.zeros((0, 6))  # the latest cut directions, kept across iterations
     while quality > 0 and len(history) <= max_iter:
         plane, facet_contacts = closest_facet(current, edges)
-        # Ω_C; as one vector-matrix product with the wrenches' coordinates as rows (1.7 times
-        # faster than the stacked product, and 3 times faster than the wrenches as rows: 0.37
-        # against 1.12 ms on the YCB drill; rounding may differ in the last bit)
-        beyond = _short_max((plane[:6] @ wrench_rows).reshape(-1, edges)) + plane[6] > CLASSIFY_TOL
+        beyond = _beyond(tables, plane)  # Ω_C
         beyond[grasp] = False
         candidates = np.flatnonzero(beyond)
         if len(candidates) == 0:

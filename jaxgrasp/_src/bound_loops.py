@@ -244,3 +244,38 @@ def polygon_bounds(polygons, terms, points, directions, rest):
                 for j in range(first, min(first + POLYGON_COLUMNS, columns)):
                     out[start + t, j] = low[j - first, t]
     return out
+
+
+@numba.njit(cache=True)
+def polygon_supports(polygon_rows, terms, direction):
+    """(N,) h_c(u) = max_e w_ce·u of every point c on one (6,) direction u, from the polygon
+    form with its coordinates as rows ((18, N) float32: o, a, b of polygon_form, transposed),
+    in float32: frictional Algorithm 2's classification of every point against F_Q (Ω_C).
+
+    Rows, so that the loop over the points reads each coordinate contiguously and LLVM
+    vectorises it whole: 0.025 ms on the YCB drill's 16,382 points, against 0.25-0.31 for the
+    float64 product with the (6, N m) edge wrenches and its maximum over the edges that it
+    replaced (the same process, one core), whose 6 MB also left the cache each iteration."""
+    n_points = polygon_rows.shape[1]
+    out = np.empty(n_points, polygon_rows.dtype)
+    u0, u1, u2 = direction[0], direction[1], direction[2]
+    u3, u4, u5 = direction[3], direction[4], direction[5]
+    c0, c1, c2, c3 = terms[0, 0], terms[1, 0], terms[2, 0], terms[3, 0]
+    c4, c5, c6, c7 = terms[4, 0], terms[5, 0], terms[6, 0], terms[7, 0]
+    s0, s1, s2, s3 = terms[0, 1], terms[1, 1], terms[2, 1], terms[3, 1]
+    s4, s5, s6, s7 = terms[4, 1], terms[5, 1], terms[6, 1], terms[7, 1]
+    p = polygon_rows
+    for i in range(n_points):
+        a = p[0, i] * u0 + p[1, i] * u1 + p[2, i] * u2 + p[3, i] * u3 + p[4, i] * u4 + p[5, i] * u5
+        b = p[6, i] * u0 + p[7, i] * u1 + p[8, i] * u2 + p[9, i] * u3 + p[10, i] * u4
+        b += p[11, i] * u5
+        g = p[12, i] * u0 + p[13, i] * u1 + p[14, i] * u2 + p[15, i] * u3 + p[16, i] * u4
+        g += p[17, i] * u5
+        first_four = max(
+            max(c0 * b + s0 * g, c1 * b + s1 * g), max(c2 * b + s2 * g, c3 * b + s3 * g)
+        )
+        last_four = max(
+            max(c4 * b + s4 * g, c5 * b + s5 * g), max(c6 * b + s6 * g, c7 * b + s7 * g)
+        )
+        out[i] = a + max(first_four, last_four)
+    return out
