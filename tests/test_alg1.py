@@ -239,6 +239,33 @@ def numpy_cone_classes(table, base, normals, u):
     return c1, c2_any, c2_all, unsure
 
 
+def test_cone_facets_are_qhulls_facets_through_the_origin_each_once(knight):
+    """cone(S)'s facets are the facets of SciPy's hull of S and the origin that pass through
+    the origin, each hyperplane once (Qhull's triangulated output repeats a non-simplicial
+    facet's for each of its simplices), every one a supporting hyperplane of S."""
+    from scipy.spatial import ConvexHull
+
+    from jaxgrasp._src import hull
+    from jaxgrasp._src.contact import object_wrenches
+    from jaxgrasp._src.tolerances import ORIGIN_FACET_TOL
+
+    table = object_wrenches(knight, jg.ContactModel(4, mu=0.2, cone_edges=8))
+    rng = np.random.default_rng(3)
+    repeats = 0
+    for _ in range(5):
+        s = table[rng.choice(knight.n_points, 3, replace=False)].reshape(-1, 6)
+        normals, u = hull.cone_facets(s)
+        assert u is None
+        eq = ConvexHull(np.vstack([s, np.zeros(6)])).equations
+        rows = eq[np.abs(eq[:, -1]) < ORIGIN_FACET_TOL, :-1]
+        want = np.unique(np.round(rows, 12), axis=0)
+        np.testing.assert_array_equal(np.unique(np.round(normals, 12), axis=0), want)
+        assert len(normals) == len(want)  # each once
+        assert np.max(s @ normals.T) < 1e-9  # S on the inner side of each
+        repeats += len(rows) - len(want)
+    assert repeats > 0  # Qhull's list had repeats to drop
+
+
 @pytest.mark.parametrize("fingers,mu", [(4, 0.2), (3, 0.5), (8, 0.0)])
 def test_cone_classification_is_numpys_on_every_point(knight, fingers, mu):
     # The kernel screens every point (a few facets; with three fingers also which side of H0

@@ -147,9 +147,9 @@ def cone_facets(wrenches):
       wrenches: (k, 6) the set S.
     Returns:
       (normals, u), or None when S spans less than a hyperplane (C2 is empty).
-      normals: (F, 6) unit, pointing away from S (a_f·s <= 0 for s in S), lying in span(S):
-        a wrench w of span(S) is in C2 = -int cone(S) when a_f·w > 0 for every f. (0, 6) when
-        the origin is inside the hull of S, where every wrench is in C2.
+      normals: (F, 6) unit, each facet once, pointing away from S (a_f·s <= 0 for s in S),
+        lying in span(S): a wrench w of span(S) is in C2 = -int cone(S) when a_f·w > 0 for
+        every f. (0, 6) when the origin is inside the hull of S, where every wrench is in C2.
       u: None when S spans R^6, else (6,) the unit normal of H0.
     """
     s = np.asarray(wrenches, dtype=np.float64)
@@ -165,8 +165,13 @@ def cone_facets(wrenches):
     h = hull(np.vstack([local, np.zeros((1, local.shape[1]))]))
     if h is None:
         return None
-    through_origin = np.abs(h.equations[:, -1]) < ORIGIN_FACET_TOL
-    return np.ascontiguousarray(h.equations[through_origin, :-1] @ basis.T), u
+    normals = h.equations[np.abs(h.equations[:, -1]) < ORIGIN_FACET_TOL, :-1]
+    # Qhull's triangulated output repeats a non-simplicial facet's equation for each of its
+    # simplices, bit for bit: 59 % of the rows on the YCB drill with four fingers, 64 % on the
+    # knight, 39 % with three. A repeat changes no classification (each is a minimum or a
+    # maximum over the facets), so each is kept once, in Qhull's order.
+    normals = normals[np.sort(np.unique(normals, axis=0, return_index=True)[1])]
+    return np.ascontiguousarray(normals @ basis.T), u
 
 
 def closest_facet(h, edges: int):
