@@ -159,7 +159,7 @@ def test_frictional_pruning_changes_no_path(request, name, fingers, mu, monkeypa
     the pruning leaves exact."""
     from jaxgrasp._src import alg2_hull, sizes
 
-    def sorted_up_front(rows, ceilings, exact, n_cols, floor):
+    def sorted_up_front(rows, ceilings, exact, n_cols, floor, tighter=None):
         bounds = exact(rows).ravel()
         flat = (rows[:, None] * n_cols + np.arange(n_cols)).ravel()
         by = np.lexsort((flat, -bounds))

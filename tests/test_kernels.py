@@ -353,7 +353,7 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(
             directions = alg2_hull._directions(table, grasp, facet_contacts, current)
             full = _support_bound(table[grasp], table[candidates], facet_contacts, directions)
             for threshold in (quality, 1.3 * quality):
-                rows, ceilings, exact = alg2_hull.candidate_bounds(
+                rows, ceilings, exact, tighter = alg2_hull.candidate_bounds(
                     tables,
                     table[grasp],
                     candidates,
@@ -369,6 +369,15 @@ def test_candidate_bounds_exact_above_threshold_and_never_below_quality(
                 assert np.all(full[left_out] <= threshold * (1 + 1e-12))
                 assert np.all(ceilings >= full[rows] - 1e-12)
                 np.testing.assert_allclose(exact(rows), full[rows], rtol=1e-12, atol=1e-15)
+                # closer ceilings (four fingers): still above the exact bounds, within the margin
+                assert (tighter is None) == (fingers == 3)
+                if tighter is not None:
+                    block = rows[np.argsort(-np.max(ceilings, axis=1), kind="stable")[:40]]
+                    closer = tighter(block)
+                    assert np.all(closer >= full[block] - 1e-12)
+                    assert np.all(closer <= full[block] + 2 * tables.margin)
+                    np.testing.assert_array_equal(tighter(block), closer)  # kept: the same
+                    np.testing.assert_allclose(exact(block), full[block], rtol=1e-12, atol=1e-15)
                 # Blocks as in_bound_order makes them exact (highest ceilings first), each over
                 # the directions its own ceilings need: the lower the block, the fewer.
                 by_ceiling = rows[np.argsort(-np.max(ceilings, axis=1), kind="stable")]
@@ -665,6 +674,29 @@ def test_in_bound_order_is_a_stable_argsort_made_lazily(shape):
     subset = rng.permutation(n_rows)[: max(1, n_rows // 2)]
     keep = np.isin(want // n_cols, subset) & (bounds.ravel()[want] > floor)
     np.testing.assert_array_equal([f for f, _ in order(subset, floor)], want[keep])
+    # closer ceilings first (between the exact bounds and the ceilings, the exact ones for
+    # some rows): the same order, each row tightened and made exact once at most, and fewer
+    # rows made exact for the first pair
+    closer = np.where(rng.random(shape) < 0.5, bounds, (bounds + ceilings) / 2)
+    tightened = []
+
+    def tighter(rows):
+        tightened.extend(rows.tolist())
+        return closer[rows]
+
+    for floor in (-np.inf, np.median(bounds)):
+        made.clear()
+        got = _pairs(alg2_hull.in_bound_order(rows, ceilings, exact, n_cols, floor, tighter))
+        keep = bounds.ravel()[want] > floor
+        np.testing.assert_array_equal([flat for flat, _ in got], want[keep])
+        assert len(set(made)) == len(made) and len(set(tightened)) == len(tightened)
+        tightened.clear()
+    made.clear()
+    alg2_hull.in_bound_order(rows, ceilings, exact, n_cols, -np.inf, tighter)(1)
+    with_closer = len(made)
+    made.clear()
+    alg2_hull.in_bound_order(rows, ceilings, exact, n_cols, -np.inf)(1)
+    assert with_closer <= len(made) and (with_closer < len(made) or n_rows <= 128)
 
 
 def _batches(pairs):
@@ -1024,6 +1056,10 @@ def test_polygon_first_pass_is_the_support_bound_for_any_edges_and_columns(knigh
         h_own = np.max(np.einsum("nmk,uk->nmu", table[grasp], directions), axis=1)
         rest = np.stack([np.max(np.delete(h_own, j, axis=0), axis=0) for j in facet_contacts])
         got = alg2_hull._first_pass(tables, candidates, directions, rest)
+        np.testing.assert_allclose(got, reference, rtol=0, atol=tables.margin / 10)
+        # directions in ascending order of their least rest support: blocks may stop early
+        ascending = np.argsort(np.min(rest, axis=0), kind="stable")
+        got = alg2_hull._first_pass(tables, candidates, directions[ascending], rest[:, ascending])
         np.testing.assert_allclose(got, reference, rtol=0, atol=tables.margin / 10)
     wide = object_wrenches(knight, jg.ContactModel(4, mu=0.4, cone_edges=12))
     assert polygon_facets.polygon_form(wide) is None

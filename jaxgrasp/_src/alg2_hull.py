@@ -256,16 +256,17 @@ def _exact_bounds(table_j, candidates, directions, rest):
 def _first_pass(tables, candidates, directions, rest):
     """The first pass over every candidate: (C, J) float32 bounds over a few (K, 6)
     directions, as NumPy float64, from the polygon form (bound_loops.polygon_bounds), or from
-    the float32 table where there is none (bound_loops.bounds, every direction). Before the
-    margin."""
+    the float32 table where there is none (bound_loops.bounds). Before the margin. Directions
+    in ascending order of their least rest support let a block stop early, as the exact
+    blocks do."""
     points = np.asarray(candidates, dtype=np.int64)
-    directions = np.ascontiguousarray(directions, dtype=np.float32)
-    rest = np.ascontiguousarray(rest, dtype=np.float32)
+    directions, rest, least = _in_precision(tables.fast, directions, rest)
     if tables.polygons is None:
-        least = np.full(len(directions), -np.inf, np.float32)
         out = bound_loops.bounds(tables.fast, points, directions, rest, least)
     else:
-        out = bound_loops.polygon_bounds(tables.polygons, tables.terms, points, directions, rest)
+        out = bound_loops.polygon_bounds(
+            tables.polygons, tables.terms, points, directions, rest, least
+        )
     return out.astype(float)
 
 
@@ -314,10 +315,12 @@ def candidate_bounds(
       unit; threshold: the quality a candidate must beat; rest: _rest_support(own,
       directions, facet_contacts), when the caller holds it.
     Returns:
-      (rows, ceilings, exact): rows (P,) indices into candidates; ceilings (P, J) upper bounds
-      on their exact bounds (inf where nothing was computed); exact(rows) -> (len(rows), J)
-      the exact bounds. Every candidate not in rows has every exact bound at or below
-      threshold: it can never win.
+      (rows, ceilings, exact, tighter): rows (P,) indices into candidates; ceilings (P, J)
+      upper bounds on their exact bounds (inf where nothing was computed); exact(rows) ->
+      (len(rows), J) the exact bounds; tighter(rows) -> (len(rows), J) closer ceilings, at
+      about a third of the cost (None for a table without the polygon form, and for three
+      fingers). Every candidate not in rows has every exact bound at or below threshold: it
+      can never win.
     """
     if rest is None:
         rest = _rest_support(own, directions, facet_contacts)
@@ -347,7 +350,7 @@ def candidate_bounds(
     if bounds is None:
         bounds = np.full((len(candidates), len(facet_contacts)), np.inf)
 
-    def exact(block):
+    def near(block):
         # A direction where every column's rest support exceeds every ceiling of the block
         # (an exact bound is at most its ceiling, to BOUND_SLACK) is never where a bound of
         # the block is reached, so the minimum over the others is the same number. Left: 57-59 %
@@ -355,15 +358,30 @@ def candidate_bounds(
         # ascending order of their least rest support, so that the loop stops a block of
         # candidates early where none of its bounds can still be lowered.
         top = np.max(bounds[block])
-        near = order[: np.searchsorted(ascending, top + BOUND_SLACK, side="right")]
-        if not np.isfinite(top) or len(near) == 0:
-            near = order
-        return _exact_bounds(tables.exact, candidates[block], directions[near], rest[:, near])
+        kept = order[: np.searchsorted(ascending, top + BOUND_SLACK, side="right")]
+        return order if not np.isfinite(top) or len(kept) == 0 else kept
 
-    return rows, bounds[rows], exact
+    def exact(block):
+        at = near(block)
+        return _exact_bounds(tables.exact, candidates[block], directions[at], rest[:, at])
+
+    def tighter(block):
+        # The first pass again, over the directions exact() would take: float32 on the
+        # polygon form, so about a third of an exact block's cost, and the new ceilings are
+        # within the margin of the exact bounds. They are kept, so that exact() then takes
+        # fewer directions.
+        at = near(block)
+        fast = _first_pass(tables, candidates[block], directions[at], rest[:, at])
+        bounds[block] = np.minimum(bounds[block], fast + tables.margin)
+        return bounds[block]
+
+    # Three fingers: the search made as many rows exact with closer ceilings as without (W5
+    # "best": 886 of 934 an iteration), so their cost was all extra (0.935x).
+    useful = tables.polygons is not None and len(own) > 3
+    return rows, bounds[rows], exact, (tighter if useful else None)
 
 
-def in_bound_order(rows, ceilings, exact, n_cols, floor):
+def in_bound_order(rows, ceilings, exact, n_cols, floor, tighter=None):
     """The (flat index, bound) pairs of `rows`, flat = row * n_cols + j, in descending order of
     their exact bounds above `floor` (ties in index order, as np.argsort(-bounds,
     kind="stable")), computing those only when their ceilings could reach the top: a function
@@ -374,7 +392,8 @@ def in_bound_order(rows, ceilings, exact, n_cols, floor):
       rows: (P,) row indices; ceilings: (P, J) upper bounds on their exact bounds, to
         BOUND_SLACK (exact() may compute them otherwise than the ceilings were, so they may
         differ in the last bit); exact(rows) -> (len(rows), J); floor: bounds at or below it
-        are never given.
+        are never given; tighter(rows) -> (len(rows), J): closer ceilings, cheaper than
+        exact(), or None.
 
     Rows are made exact BOUND_BLOCK at a time in order of their highest ceiling, until `size`
     of the exact bounds not yet given are above the next row's ceiling plus BOUND_SLACK (or no
@@ -382,24 +401,49 @@ def in_bound_order(rows, ceilings, exact, n_cols, floor):
     them. The bounds made and not yet given are kept sorted, each block merged in by one
     lexsort, so a batch costs a few NumPy calls (a heap of each block's head, a pair at a time,
     took 0.6 ms of a 7 ms W6 iteration).
+
+    With tighter(), a block of rows gets closer ceilings first and joins a second pool, sorted
+    by them; the next row is then the higher of the two pools' heads, and the rows of the
+    second above the first's head are made exact. On the YCB drill with four fingers "first"
+    had made 483 rows exact an iteration, of which 125 held a bound the search reached.
     """
     highest = _short_max(ceilings)
     order = np.argsort(-highest, kind="stable")
     pool, highest = rows[order] * n_cols, highest[order] + BOUND_SLACK
     columns = np.arange(n_cols)
     state = {"made": 0, "bounds": np.zeros(0), "flats": np.zeros(0, np.int64)}
+    # the second pool: rows (as flat index of column 0) and their closer ceilings, descending
+    state.update(closer=np.zeros(0, np.int64), closer_highest=np.zeros(0))
 
     def take(size):
         while True:
             made, bounds = state["made"], state["bounds"]
-            frontier = highest[made] if made < len(pool) else -np.inf
+            coarse = highest[made] if made < len(pool) else -np.inf
+            closer, closer_highest = state["closer"], state["closer_highest"]
+            fine = closer_highest[0] if len(closer) else -np.inf
+            frontier = max(coarse, fine)
             if frontier <= floor:
                 frontier = -np.inf  # no row left that could pass the floor
             ready = len(bounds) - np.searchsorted(bounds[::-1], frontier, side="right")
             if ready >= size or frontier == -np.inf:
                 break
-            block = pool[made : made + BOUND_BLOCK]
-            state["made"] = made + len(block)
+            if tighter is not None and coarse >= fine:
+                block = pool[made : made + BOUND_BLOCK]
+                state["made"] = made + len(block)
+                top = _short_max(tighter(block // n_cols)) + BOUND_SLACK
+                keep = top > floor
+                closer = np.concatenate([closer, block[keep]])
+                closer_highest = np.concatenate([closer_highest, top[keep]])
+                by = np.argsort(-closer_highest, kind="stable")
+                state["closer"], state["closer_highest"] = closer[by], closer_highest[by]
+                continue
+            if tighter is None:
+                block = pool[made : made + BOUND_BLOCK]
+                state["made"] = made + len(block)
+            else:  # the second pool's rows above the first's head (at least its own head)
+                count = max(1, min(BOUND_BLOCK, int(np.sum(closer_highest > coarse))))
+                block = closer[:count]
+                state["closer"], state["closer_highest"] = closer[count:], closer_highest[count:]
             new = exact(block // n_cols).ravel()
             keep = new > floor
             flats = np.concatenate([state["flats"], (block[:, None] + columns).ravel()[keep]])
@@ -552,7 +596,7 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
         own, candidate_wrenches = table[grasp], _Gathered(table, candidates)
         threshold = quality * (1 + IMPROVE_RTOL)
         rest = _rest_support(own, directions, facet_contacts)
-        rows, ceilings, exact = candidate_bounds(
+        rows, ceilings, exact, tighter = candidate_bounds(
             tables, own, candidates, candidate_wrenches, facet_contacts, directions, threshold, rest
         )
         best_q, tied = threshold, []  # tied: (point, slot, q, grasp, hull) near best_q
@@ -568,7 +612,7 @@ def hull_optimize(table, grasp, first, max_iter, tables=None):
         # taken out of each block before it is made exact: that emptied 1 of 424 blocks on the
         # YCB drill, 9 of 407 with three fingers on the knight, and cost more than it saved
         # (without it, 1-3 % less CPU time with four fingers, the same with three).
-        take = in_bound_order(rows, ceilings, exact, len(facet_contacts), threshold)
+        take = in_bound_order(rows, ceilings, exact, len(facet_contacts), threshold, tighter)
 
         def reaches(bound):  # whether a bound can still win, or tie; every bound is above
             # threshold, so a candidate that cannot improve never ties

@@ -184,10 +184,11 @@ def deciding(table, points, directions, rest, least):
 
 
 @numba.njit(cache=True)
-def polygon_bounds(polygons, terms, points, directions, rest):
+def polygon_bounds(polygons, terms, points, directions, rest, least):
     """(C, J) min_u max(rest[j, u], h_c(u)) for each of the (C,) points, h_c(u) from the
-    polygon form (polygon_facets.polygon_form's arrays, float32, eight terms; directions (U, 6)
-    and rest (J, U) float32 too).
+    polygon form (polygon_facets.polygon_form's arrays, float32, eight terms; directions (U, 6),
+    rest (J, U) and least (U,) float32 too, least as `bounds` takes it, and a block stops as
+    there).
 
     Per block of LANES points and POLYGON_COLUMNS columns, each direction is one loop over the
     lanes: o·u, a·u and b·u, the eight terms' maximum, and the columns' minima. Every value of
@@ -212,6 +213,10 @@ def polygon_bounds(polygons, terms, points, directions, rest):
         for first in range(0, columns, POLYGON_COLUMNS):
             low[:] = np.inf
             for u in range(directions.shape[0]):
+                # (the lanes after the last point and a group's columns after the last repeat
+                # others, so every lane and column of low may be read)
+                if u % CHECK_EVERY == 0 and least[u] >= np.max(low):
+                    break
                 u0, u1, u2 = directions[u, 0], directions[u, 1], directions[u, 2]
                 u3, u4, u5 = directions[u, 3], directions[u, 4], directions[u, 5]
                 # a group past the last column repeats it (its minima are not read)
