@@ -288,7 +288,7 @@ def test_cone_classification_is_numpys_on_every_point(knight, fingers, mu):
             normals, u = facets
             assert (u is not None) == (fingers == 3)
             if u is None and mu:
-                assert len(normals) > 2 * CONE_SCREEN_FACETS  # the screen runs
+                assert len(normals) > CONE_SCREEN_FACETS  # the screen runs
             c1, c2_any, c2_all, unsure = numpy_cone_classes(table, base, normals, u)
             assert unsure.mean() < 0.01
             for mode, c2 in (("any", c2_any), ("all", c2_all)):

@@ -40,6 +40,7 @@ from jaxgrasp._src.objects import GraspObject
 from jaxgrasp._src.sizes import (
     CLASSIFY_BLOCK,
     CLASSIFY_CALL,
+    CONE_FACETS_PADDED,
     CONE_SCREEN_FACETS,
     FLAT_SCREEN_FACETS,
     MASK_BUDGET,
@@ -380,7 +381,15 @@ def classify_against_cone(obj, model, base, mode, held=None):
             )
         return in_s, both & ~in_s
     surface, form = _held(obj, model) if held is None else held
-    padded = jnp.asarray(np.resize(normals, (bucket(len(normals)), 6)))
+    # The compiled screen always runs (over every facet of a cone with no more than
+    # CONE_SCREEN_FACETS), so that the exact test meets one or two shapes, CLASSIFY_CALL points
+    # and at least CONE_FACETS_PADDED facets: a cone of few facets tested on every point would
+    # be a shape of its own, which each helper process compiles when it first meets one.
+    screens = u is None and (form is not None or len(normals) > CONE_SCREEN_FACETS)
+    size = bucket(len(normals))
+    if screens:
+        size = max(size, CONE_FACETS_PADDED)
+    padded = jnp.asarray(np.resize(normals, (size, 6)))
     every = np.arange(len(surface.points))
     if u is None:
 
@@ -388,12 +397,13 @@ def classify_against_cone(obj, model, base, mode, held=None):
             return compilation.run(_classify_cone, surface, padded, rows, 0.0, static=(model,))
 
         screen = None
-        if len(normals) > 2 * CONE_SCREEN_FACETS:  # CONE_SCREEN_FACETS spread over Qhull's list
+        if screens:  # CONE_SCREEN_FACETS spread over Qhull's list
             spread = np.linspace(0, len(normals) - 1, CONE_SCREEN_FACETS).astype(np.int64)
             if form is not None:  # the compiled screen on the polygon form (cone_screen)
                 from jaxgrasp._src import cone_screen
 
-                screen = (cone_screen.screen(form, normals[spread]),)
+                few = normals if len(normals) <= CONE_SCREEN_FACETS else normals[spread]
+                screen = (cone_screen.screen(form, few),)
             else:
                 screen = compilation.run(
                     _classify_cone,

@@ -22,8 +22,16 @@ CLASSIFY_BLOCK = 64
 
 # Algorithm 1, cone classification: facets of cone(S) (spread over Qhull's list) in the screen
 # that leaves the points that may be in C1 or C2 to the exact test against all of them (with
-# four fingers the cone has 150-340 facets; 32 left 1-20% of the knight's points).
+# four fingers Qhull's list has 150-340 rows, 60-136 facets once each; 32 left 1-20% of the
+# knight's points). A cone of no more facets than this meets the exact test alone.
 CONE_SCREEN_FACETS = 32
+
+# ... and the least number of facets the exact test after that screen is compiled for (cone(S)
+# padded by repetition). Each facet is once (hull.cone_facets): 60-136 on the YCB drill with four
+# fingers, 57-115 on the knight, so two shapes (128, 256) rather than four (32 to 256), since each
+# helper process compiles a shape the first time it meets one (the second of two identical W6
+# calls took 1.0-1.3 s in Algorithm 1 against 0.36 s for the fourth).
+CONE_FACETS_PADDED = 128
 
 # The same for three fingers (cone(S) flat in H0, 50-70 facets), whose exact test is the
 # costlier (pairs of each point's wrenches): the screen keeps 13% of the knight's points with 8,
