@@ -6,6 +6,7 @@ failure in the background is the caller's error, not a lost one.
 """
 
 import os
+import pickle
 import subprocess
 import sys
 import threading
@@ -18,7 +19,7 @@ import numpy as np
 import pytest
 
 import jaxgrasp as jg
-from jaxgrasp._src import alg2, compilation
+from jaxgrasp._src import alg1, alg2, compilation
 
 
 @jax.jit
@@ -208,3 +209,43 @@ def test_kernels_get_lapack_without_importing_scipy_linalg(tmp_path):
         assert done.returncode == 0, done.stderr
         assert done.stdout.split() == ["False", "True"]
     assert os.listdir(tmp_path / "traced")  # the second process loaded the traced kernel
+
+
+_INSTALL_CHECK = """
+import pickle, sys
+import jax, numpy as np
+from jaxgrasp._src import alg1, compilation
+made, lower = [], compilation._lower
+compilation._lower = lambda *args: made.append(1) or lower(*args)
+with open(sys.argv[1], "rb") as f:
+    compilation.install_kernels(pickle.load(f))
+with jax.enable_x64(True):
+    keys = np.asarray(alg1.restart_keys(7, 0, 5))
+print(len(made), keys.tobytes().hex())
+"""
+
+
+def test_another_process_runs_the_kernels_this_one_compiled(tmp_path, monkeypatch):
+    """portable_kernels hands batching's helpers this process's executables: another process
+    runs them without compiling (none lowered), to the same bits; what was given is skipped
+    the next time, and an entry that does not load is left to be compiled."""
+    made = _fresh(monkeypatch)
+    monkeypatch.setattr(compilation, "_PORTABLE", {})
+    with jax.enable_x64(True):
+        keys = np.asarray(alg1.restart_keys(7, 0, 5))
+    assert len(made) == 1
+    kernels = compilation.portable_kernels()
+    assert len(kernels) == 1
+    assert compilation.portable_kernels(skip=set(kernels)) == {}
+    path = tmp_path / "kernels.pkl"
+    for given, lowered in ((list(kernels.values()), "0"), ([], "1")):
+        path.write_bytes(pickle.dumps(given))
+        done = subprocess.run(
+            [sys.executable, "-c", _INSTALL_CHECK, str(path)], capture_output=True, text=True
+        )
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.split() == [lowered, keys.tobytes().hex()]
+    name, static, shapes, _ = next(iter(kernels.values()))
+    monkeypatch.setattr(compilation, "_EXECUTABLES", {})
+    compilation.install_kernels([(name, static, shapes, (b"not an executable", None, None))])
+    assert compilation._EXECUTABLES == {}

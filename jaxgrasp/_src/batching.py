@@ -266,6 +266,7 @@ class _Helper:
 
     def __init__(self, core=None):
         self.ready, self.process, self.cache, self.core = None, None, None, core
+        self.given = set()  # the keys of the kernels handed to it
 
     def launch(self):
         """Starts the process, which imports jaxgrasp at once, and returns self."""
@@ -288,7 +289,9 @@ class _Helper:
         if self.process is None:
             self.launch()
         self.cache = compilation.persistent_folder()
-        self._send(("work", fn, shared, self.cache))
+        kernels = compilation.portable_kernels(skip=self.given)  # this process's, to load
+        self.given |= set(kernels)
+        self._send(("work", fn, shared, self.cache, list(kernels.values())))
         if pickle.load(self.process.stdout)[0] != "ready":
             raise RuntimeError("the helper did not start")
 

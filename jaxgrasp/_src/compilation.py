@@ -312,3 +312,62 @@ def prefetch(jitted, *args, static=()):
     thread = threading.Thread(target=work, name="jaxgrasp-prefetch")
     thread.start()
     return thread
+
+
+# Executables as helper processes load them: key -> portable form (or None where it has none),
+# made once in this process however many helpers get it.
+_PORTABLE = {}
+
+
+def portable_kernels(skip=frozenset()):
+    """The executables this process holds, in a form another process of this build loads in
+    about a millisecond each (jax's serialize_executable), for batching's helpers: a new helper
+    compiled Algorithm 1's kernels anew, 1.0-1.3 s of the first restart it took (0.4 s to make
+    the random initial sets, 0.37 s the cone classification). Those in `skip` (keys already
+    given) and those without such a form (a kernel not named by a module attribute of jaxgrasp,
+    or one jax cannot serialise) are left out.
+
+    Returns:
+      {key: portable}; install_kernels takes the values (the keys hold the kernels
+      themselves, which do not pickle).
+    """
+    from jax.experimental import serialize_executable
+
+    with _LOCK:
+        held = [(key, executable) for key, executable in _EXECUTABLES.items() if key not in skip]
+    if not held:
+        return {}
+    names = {}  # id of each jitted function a jaxgrasp module names -> (module, attribute)
+    for module_name, module in list(sys.modules.items()):
+        if module_name.startswith("jaxgrasp.") and module is not None:
+            for attribute, value in list(vars(module).items()):
+                names.setdefault(id(value), (module_name, attribute))
+    out = {}
+    for key, executable in held:
+        if key not in _PORTABLE:
+            jitted, static, shapes = key
+            try:
+                payload = serialize_executable.serialize(executable)
+                _PORTABLE[key] = (names[id(jitted)], static, shapes, payload)
+            except Exception:  # unnamed, or not serialisable: the helper compiles it
+                _PORTABLE[key] = None
+        if _PORTABLE[key] is not None:
+            out[key] = _PORTABLE[key]
+    return out
+
+
+def install_kernels(portable):
+    """Loads portable_kernels' executables into this process (a helper), where they are kept
+    as if compiled here; any that fails to load is compiled when first needed, as before."""
+    import importlib
+
+    from jax.experimental import serialize_executable
+
+    for (module_name, attribute), static, shapes, payload in portable:
+        try:
+            jitted = getattr(importlib.import_module(module_name), attribute)
+            executable = serialize_executable.deserialize_and_load(*payload)
+        except Exception:
+            continue
+        with _LOCK:
+            _EXECUTABLES.setdefault((jitted, static, shapes), executable)

@@ -3,13 +3,14 @@
     python -m jaxgrasp._src.helper IDLE_SECONDS [CORE]
 
 Started by the parent with pipes on stdin and stdout, in a session of its own (a Ctrl-C at the
-terminal reaches the parent, which kills it). Messages are pickles: ("work", fn, shared, cache),
-fn a module-level function and cache the parent's persistent cache folder (or None), answered
-by ("ready", None); then ("item", x), answered by ("ok", fn(shared, x)) or ("error", message);
-("rest",) drops fn and shared until the next work. It stops at the end of its input (the parent
-has ended) or after IDLE_SECONDS at rest. With CORE, every thread of the process is held to
-that core before its first kernel, so that XLA makes a thread pool of one (batching.spread
-says why).
+terminal reaches the parent, which kills it). Messages are pickles: ("work", fn, shared, cache,
+kernels), fn a module-level function, cache the parent's persistent cache folder (or None) and
+kernels the parent's compiled kernels that this helper does not hold yet
+(compilation.portable_kernels), answered by ("ready", None); then ("item", x), answered by
+("ok", fn(shared, x)) or ("error", message); ("rest",) drops fn and shared until the next work.
+It stops at the end of its input (the parent has ended) or after IDLE_SECONDS at rest. With
+CORE, every thread of the process is held to that core before its first kernel, so that XLA
+makes a thread pool of one (batching.spread says why).
 """
 
 from __future__ import annotations
@@ -53,12 +54,13 @@ def main() -> None:
         except EOFError:
             return
         if message[0] == "work":
-            _, fn, shared, cache = message
+            _, fn, shared, cache, kernels = message
             resting_since[0] = None
             if cache is not None and compilation.persistent_folder() is None:
                 # the parent's kernels load, not compile (the parent gives a kept helper work
                 # only while its cache is the same)
                 compilation.enable_persistent_cache(cache)
+            compilation.install_kernels(kernels)
             send(("ready", None))
         elif message[0] == "rest":
             fn = shared = None
