@@ -247,5 +247,8 @@ def test_another_process_runs_the_kernels_this_one_compiled(tmp_path, monkeypatc
         assert done.stdout.split() == [lowered, keys.tobytes().hex()]
     name, static, shapes, _ = next(iter(kernels.values()))
     monkeypatch.setattr(compilation, "_EXECUTABLES", {})
+    monkeypatch.setattr(compilation, "_GIVEN", {})
     compilation.install_kernels([(name, static, shapes, (b"not an executable", None, None))])
-    assert compilation._EXECUTABLES == {}
+    with jax.enable_x64(True):
+        np.testing.assert_array_equal(np.asarray(alg1.restart_keys(7, 0, 5)), keys)
+    assert len(made) == 2 and not compilation._GIVEN  # compiled after all

@@ -440,12 +440,18 @@ def classify_against_cone(obj, model, base, mode, held=None):
     return c1, c2_any if mode == "any" else c2_all
 
 
-def _cone_search(obj, model, held, key, size, mode, max_iter):
+def _initial_base(key, n_points, size):
+    """A restart's first S (size contacts of n_points), from its key alone."""
+    return np.asarray(compilation.run(_initial_jit, key, static=(n_points, size)))
+
+
+def _cone_search(obj, model, held, key, size, mode, max_iter, base=None):
     """One restart of the general case on the host: Qhull per iteration, JAX classification.
-    held: _held(obj, model), shared by every restart (one device copy of the surface)."""
+    held: _held(obj, model), shared by every restart (one device copy of the surface); base:
+    the restart's first S (_initial_base's), when the caller has it."""
     n_points = obj.n_points
     step_key = _split(key)[1]
-    base = np.asarray(compilation.run(_initial_jit, key, static=(n_points, size)))
+    base = _initial_base(key, n_points, size) if base is None else base
     explored = np.zeros(n_points, bool)
     iteration = 0
     while True:
@@ -664,11 +670,15 @@ def _cone_restarts(obj, model, keys, size, mode, max_iter):
     (helper processes for many restarts: the loops hold the GIL much of the time, and two
     threads ran 100 restarts of the knight with four fingers only 1.45 times faster than one)."""
     _HELD[:] = [(obj, model), _held(obj, model)]  # for this process; helpers make theirs
+    # Every first S made here (a few milliseconds for 100): the kernel does not serialise for
+    # the helpers (compilation.portable_kernels), which compiled it anew, 0.4 s each.
+    keys = np.asarray(keys)
+    bases = [_initial_base(key, obj.n_points, size) for key in keys]
     try:
         runs = batching.spread(
             _cone_restart,
             (obj, model, size, mode, max_iter),
-            np.asarray(keys),
+            list(zip(keys, bases)),
             lambda: progress.report(1),
         )
     finally:
@@ -692,14 +702,16 @@ def _held(obj, model):
     return _surface(obj), form
 
 
-def _cone_restart(shared, key):
-    """One restart of the cone search; shared = (obj, model, size, mode, max_iter)."""
+def _cone_restart(shared, item):
+    """One restart of the cone search; shared = (obj, model, size, mode, max_iter), item =
+    (its key, its first S)."""
     obj, model, size, mode, max_iter = shared
+    key, base = item
     with jax.enable_x64(True):
         run = _HELD[0]
         if run is None or run[0] is not obj or run[1] != model:  # a helper's first restart
             _HELD[:] = [(obj, model), _held(obj, model)]
-        return _cone_search(obj, model, _HELD[1], key, size, mode, max_iter)
+        return _cone_search(obj, model, _HELD[1], key, size, mode, max_iter, base)
 
 
 def _assemble(base, completions, iterations, status, keys):

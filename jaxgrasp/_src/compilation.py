@@ -242,7 +242,7 @@ def _executable(jitted, static, args, key):
         except Exception:  # its maker failed (a prefetch): made here, where errors are the caller's
             return _executable(jitted, static, args, key)
     try:
-        executable = _lower(jitted, static, args).compile()
+        executable = _given(key) or _lower(jitted, static, args).compile()
     except BaseException as error:
         with _LOCK:
             del _LOADING[key]
@@ -315,17 +315,30 @@ def prefetch(jitted, *args, static=()):
 
 
 # Executables as helper processes load them: key -> portable form (or None where it has none),
-# made once in this process however many helpers get it.
+# made once in this process however many helpers get it; and, in a helper, the portable forms
+# its parent gave, by (module, attribute), static and shapes, loaded when first needed.
 _PORTABLE = {}
+_GIVEN = {}
+
+
+def _kernel_names():
+    """{id of a value a jaxgrasp module names: (module, attribute)}: how a kernel is named to
+    another process."""
+    names = {}
+    for module_name, module in list(sys.modules.items()):
+        if module_name.startswith("jaxgrasp.") and module is not None:
+            for attribute, value in list(vars(module).items()):
+                names.setdefault(id(value), (module_name, attribute))
+    return names
 
 
 def portable_kernels(skip=frozenset()):
     """The executables this process holds, in a form another process of this build loads in
     about a millisecond each (jax's serialize_executable), for batching's helpers: a new helper
-    compiled Algorithm 1's kernels anew, 1.0-1.3 s of the first restart it took (0.4 s to make
-    the random initial sets, 0.37 s the cone classification). Those in `skip` (keys already
-    given) and those without such a form (a kernel not named by a module attribute of jaxgrasp,
-    or one jax cannot serialise) are left out.
+    compiled Algorithm 1's kernels anew, 1.0-1.3 s of the first restart it took (0.37 s of it
+    the cone classification). Those in `skip` (keys already given) and those without such a
+    form (a kernel no module attribute of jaxgrasp names, or one jax cannot serialise, such as
+    a sort's) are left out.
 
     Returns:
       {key: portable}; install_kernels takes the values (the keys hold the kernels
@@ -335,13 +348,7 @@ def portable_kernels(skip=frozenset()):
 
     with _LOCK:
         held = [(key, executable) for key, executable in _EXECUTABLES.items() if key not in skip]
-    if not held:
-        return {}
-    names = {}  # id of each jitted function a jaxgrasp module names -> (module, attribute)
-    for module_name, module in list(sys.modules.items()):
-        if module_name.startswith("jaxgrasp.") and module is not None:
-            for attribute, value in list(vars(module).items()):
-                names.setdefault(id(value), (module_name, attribute))
+    names = _kernel_names() if any(key not in _PORTABLE for key, _ in held) else {}
     out = {}
     for key, executable in held:
         if key not in _PORTABLE:
@@ -357,17 +364,26 @@ def portable_kernels(skip=frozenset()):
 
 
 def install_kernels(portable):
-    """Loads portable_kernels' executables into this process (a helper), where they are kept
-    as if compiled here; any that fails to load is compiled when first needed, as before."""
-    import importlib
+    """Keeps portable_kernels' executables in this process (a helper): each is loaded when a
+    run first needs it, instead of being compiled; one that fails to load is compiled then."""
+    with _LOCK:
+        for name, static, shapes, payload in portable:
+            _GIVEN[(name, static, shapes)] = payload
 
+
+def _given(key):
+    """key's executable from what install_kernels kept, or None."""
+    if not _GIVEN:
+        return None
     from jax.experimental import serialize_executable
 
-    for (module_name, attribute), static, shapes, payload in portable:
-        try:
-            jitted = getattr(importlib.import_module(module_name), attribute)
-            executable = serialize_executable.deserialize_and_load(*payload)
-        except Exception:
-            continue
-        with _LOCK:
-            _EXECUTABLES.setdefault((jitted, static, shapes), executable)
+    jitted, static, shapes = key
+    name = _kernel_names().get(id(jitted))
+    with _LOCK:
+        payload = _GIVEN.pop((name, static, shapes), None)
+    if payload is None:
+        return None
+    try:
+        return serialize_executable.deserialize_and_load(*payload)
+    except Exception:  # another build, or a payload that does not load: compiled instead
+        return None
