@@ -50,8 +50,9 @@ import jaxgrasp as jg
 from jaxgrasp._src import alg2_hull
 from jaxgrasp._src.contact import object_wrenches
 
-# (label, the alg2_hull attribute timed); the polygon loop runs inside the bound directions
-FIRST_PASS, EXACT_BLOCKS = "bounds: float32 first pass", "bounds: exact blocks"
+# (label, the alg2_hull attribute timed); the polygon loop runs inside the bound directions,
+# and the float32 passes are the first over every candidate and the closer ceilings of blocks
+FIRST_PASS, EXACT_BLOCKS = "bounds: float32 passes", "bounds: exact blocks"
 PARTS = [
     (FIRST_PASS, "_first_pass"),
     (EXACT_BLOCKS, "_exact_bounds"),

@@ -440,18 +440,19 @@ def classify_against_cone(obj, model, base, mode, held=None):
     return c1, c2_any if mode == "any" else c2_all
 
 
-def _initial_base(key, n_points, size):
-    """A restart's first S (size contacts of n_points), from its key alone."""
-    return np.asarray(compilation.run(_initial_jit, key, static=(n_points, size)))
+def _restart_start(key, n_points, size):
+    """What a restart draws from its key before its loop: its first S (size contacts of
+    n_points) and the key of its replacements."""
+    base = np.asarray(compilation.run(_initial_jit, key, static=(n_points, size)))
+    return base, np.asarray(_split(key)[1])
 
 
-def _cone_search(obj, model, held, key, size, mode, max_iter, base=None):
+def _cone_search(obj, model, held, key, size, mode, max_iter, start=None):
     """One restart of the general case on the host: Qhull per iteration, JAX classification.
-    held: _held(obj, model), shared by every restart (one device copy of the surface); base:
-    the restart's first S (_initial_base's), when the caller has it."""
+    held: _held(obj, model), shared by every restart (one device copy of the surface); start:
+    _restart_start's, when the caller has it."""
     n_points = obj.n_points
-    step_key = _split(key)[1]
-    base = _initial_base(key, n_points, size) if base is None else base
+    base, step_key = _restart_start(key, n_points, size) if start is None else start
     explored = np.zeros(n_points, bool)
     iteration = 0
     while True:
@@ -670,15 +671,16 @@ def _cone_restarts(obj, model, keys, size, mode, max_iter):
     (helper processes for many restarts: the loops hold the GIL much of the time, and two
     threads ran 100 restarts of the knight with four fingers only 1.45 times faster than one)."""
     _HELD[:] = [(obj, model), _held(obj, model)]  # for this process; helpers make theirs
-    # Every first S made here (a few milliseconds for 100): the kernel does not serialise for
-    # the helpers (compilation.portable_kernels), which compiled it anew, 0.4 s each.
+    # Every restart's start made here (a few milliseconds for 100): the first S's kernel does
+    # not serialise for the helpers (compilation.portable_kernels), which compiled it anew, 0.4
+    # s each, and the split of the key was 0.19 s of a helper's first restart.
     keys = np.asarray(keys)
-    bases = [_initial_base(key, obj.n_points, size) for key in keys]
+    starts = [_restart_start(key, obj.n_points, size) for key in keys]
     try:
         runs = batching.spread(
             _cone_restart,
             (obj, model, size, mode, max_iter),
-            list(zip(keys, bases)),
+            list(zip(keys, starts)),
             lambda: progress.report(1),
         )
     finally:
@@ -704,14 +706,14 @@ def _held(obj, model):
 
 def _cone_restart(shared, item):
     """One restart of the cone search; shared = (obj, model, size, mode, max_iter), item =
-    (its key, its first S)."""
+    (its key, _restart_start's)."""
     obj, model, size, mode, max_iter = shared
-    key, base = item
+    key, start = item
     with jax.enable_x64(True):
         run = _HELD[0]
         if run is None or run[0] is not obj or run[1] != model:  # a helper's first restart
             _HELD[:] = [(obj, model), _held(obj, model)]
-        return _cone_search(obj, model, _HELD[1], key, size, mode, max_iter, base)
+        return _cone_search(obj, model, _HELD[1], key, size, mode, max_iter, start)
 
 
 def _assemble(base, completions, iterations, status, keys):
