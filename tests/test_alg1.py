@@ -345,3 +345,19 @@ def test_cone_screen_keeps_every_point_the_exact_test_keeps(knight, fingers, mu,
         dropped += int(np.sum(~kept))
         screened += 1
     assert dropped > 0  # the screen left some points out
+
+
+def test_the_replacement_kernel_draws_what_the_eager_fold_and_draw_did():
+    """The host loop's replacement folds the iteration into its key inside one kernel (so that
+    helpers get it compiled): the same point as folding eagerly and drawing, on 200 keys,
+    masks and iterations."""
+    from jaxgrasp._src import alg1
+
+    rng = np.random.default_rng(0)
+    with jax.enable_x64(True):
+        for seed in range(200):
+            key = np.asarray(alg1._split(np.asarray(alg1.restart_keys(seed, 0, 1))[0])[1])
+            mask = jax.numpy.asarray(rng.random(3000) < rng.random())
+            iteration = int(rng.integers(0, 200))
+            eager = alg1._random_member(jax.random.fold_in(key, iteration), mask)
+            assert int(alg1._replacement_jit(key, np.int64(iteration), mask)) == int(eager)

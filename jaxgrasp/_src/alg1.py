@@ -344,7 +344,11 @@ def _flat_screen(model, surface, normals, u, rows, slack):
 
 # _replace_nearest in two calls, for the host loop of the general case: the mean wrenches it
 # compares are computed there for S and the new point only, not held for all N points.
-_random_member_jit = jax.jit(_random_member)
+# (the replacement's key folded in inside the kernel, as the seven-finger loop does: eagerly it
+# was a kernel of its own that each helper process compiled)
+_replacement_jit = jax.jit(
+    lambda step_key, iteration, mask: _random_member(jax.random.fold_in(step_key, iteration), mask)
+)
 _nearest_jit = jax.jit(_nearest)
 
 
@@ -466,11 +470,7 @@ def _cone_search(obj, model, held, key, size, mode, max_iter, start=None):
             return base, c2, iteration, MAX_ITER
         # _replace_nearest: the mean wrenches are the table's rows' means, bit for bit
         new = int(
-            compilation.run(
-                _random_member_jit,
-                jax.random.fold_in(step_key, iteration),
-                jnp.asarray(~explored),
-            )
+            compilation.run(_replacement_jit, step_key, np.int64(iteration), jnp.asarray(~explored))
         )
         means = point_wrenches(obj, model, np.append(base, new)).mean(axis=1)
         slot = compilation.run(_nearest_jit, jnp.asarray(means[:-1]), jnp.asarray(means[-1]))
@@ -676,6 +676,17 @@ def _cone_restarts(obj, model, keys, size, mode, max_iter):
     # s each, and the split of the key was 0.19 s of a helper's first restart.
     keys = np.asarray(keys)
     starts = [_restart_start(key, obj.n_points, size) for key in keys]
+    # The replacement's two kernels, which only restarts that go on past their first S need:
+    # made here ahead, they reach the helpers of later calls with the others (a helper that
+    # met them first compiled them, 0.5-0.7 s in the middle of a run).
+    compilation.prefetch(
+        _replacement_jit,
+        jax.ShapeDtypeStruct((2,), jnp.uint32),
+        jax.ShapeDtypeStruct((), jnp.int64),
+        jax.ShapeDtypeStruct((obj.n_points,), jnp.bool_),
+    )
+    rows = jax.ShapeDtypeStruct((size, 6), jnp.float64)
+    compilation.prefetch(_nearest_jit, rows, jax.ShapeDtypeStruct((6,), jnp.float64))
     try:
         runs = batching.spread(
             _cone_restart,
