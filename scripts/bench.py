@@ -39,10 +39,12 @@ that everything runs: CI uses it and asserts nothing about time):
       apart in the last digits between the two loops, which round differently).
   W9  frictional Algorithm 1's memory: jg.find_fc_grasps on the knight subdivided to 330,001
       points (subdivided_knight), 4 fingers mu 0.5 m 8, 16 restarts: the peak RSS of the first
-      call (the feasibility LP included) over the RSS with the object loaded, then the timed
-      calls; in a process with the compiled kernels in a fresh persistent cache (filled by a
-      process before it, whose peak, the compiler's included, is reported beside it).
-
+      call (the feasibility LP included) over the RSS with the object loaded (settled: freed
+      memory given back and the high-water mark reset first), then the timed calls; in a
+      process with the compiled kernels in a fresh persistent cache (filled by a process before
+      it, whose peak, the compiler's included, is reported beside it). The same on the
+      4,750-point knight gives the part that does not grow with the object (XLA's runtime,
+      numba's compiler): the difference is what the 330k points add.
 Each workload runs in a fresh worker process, so that its peak memory is its own: "peak RSS" is
 the worker's resident-set high-water (resource.getrusage ru_maxrss) when the jaxgrasp timings
 end, before any reference runs (frictional Algorithms 1 and 2 from 32 restarts on run on helper
@@ -456,46 +458,91 @@ def current_rss_mib():
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-def w9_once(args):
+def settled_rss_mib():
+    """The RSS now, with the memory already freed given back first (gc, glibc's malloc_trim)
+    and the high-water mark reset to it (Linux: /proc/self/clear_refs), so that peak_since_mib
+    measures what comes after. Loading the 330k-point object (trimesh's subdivision) leaves
+    freed memory resident, which the next allocations reuse unseen: over that baseline the
+    points' own arrays had measured +7 MiB where they hold 40."""
+    import ctypes
+    import gc
+
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:  # not glibc, or not Linux: peak_since_mib falls back on getrusage's
+        pass
+    return current_rss_mib()
+
+
+def peak_since_mib():
+    """The RSS high-water since settled_rss_mib (VmHWM), or the process's (getrusage)."""
+    try:
+        with open("/proc/self/status") as f:
+            line = next(x for x in f if x.startswith("VmHWM:"))
+        return int(line.split()[1]) / 1024.0  # kB
+    except (OSError, StopIteration):
+        return peak_rss_mib()
+
+
+def w9_once(args, small=False):
     """One W9 process: the peak RSS of Algorithm 1's first call over the RSS with the object
     loaded, with the persistent compilation cache on (as the command has it), then the timed
-    calls."""
+    calls. small: on the 4,750-point knight instead, whose peak is the part that does not grow
+    with the object (the libraries' start: XLA's runtime, numba's compiler and its loops)."""
     import jaxgrasp as jg
 
     jg.enable_persistent_cache()
-    obj = jg.load_object("knight" if args.quick else subdivided_knight())
+    obj = jg.load_object("knight" if args.quick or small else subdivided_knight())
     model = jg.ContactModel(4, mu=0.5, cone_edges=8)
     restarts = 2 if args.quick else 16
-    loaded = current_rss_mib()
+    loaded = settled_rss_mib()
     walls = []
     for i in range(1 + args.repeats):
         start = time.perf_counter()
         jg.find_fc_grasps(obj, model, restarts=restarts, seed=i)
         walls.append(time.perf_counter() - start)
         if i == 0:
-            over = peak_rss_mib() - loaded
+            over = peak_since_mib() - loaded
     row = grasps_row("W9", "Alg. 1", obj, model, restarts, walls)
     return [dict(row, unit=None, over_object_mib=over, mean_final_q=None)]
 
 
 def w9(args):
-    """W9: two processes of w9_once on one fresh cache folder: the first compiles (its peak
-    holds the compiler's memory), the second loads the compiled kernels, as a second run of
-    the command does. The row is the second, its phase naming both peaks."""
-    overs = []
+    """W9: processes of w9_once, two on each object on one fresh cache folder: the first
+    compiles (its peak holds the compiler's memory), the second loads the compiled kernels, as a
+    second run of the command does. Then the same on the 4,750-point knight: what the libraries'
+    start costs whatever the object, so that the difference is what the object's 330k points
+    add. The row is the second large process, its phase naming the peaks."""
+    overs, rows = {}, {}
     with tempfile.TemporaryDirectory() as cache:
-        for _ in range(2):
-            got = run_worker("W9-once", env=dict(os.environ, JAXGRASP_CACHE=cache))
+        for name in ("W9-once", "W9-once", "W9-small", "W9-small"):
+            got = run_worker(name, env=dict(os.environ, JAXGRASP_CACHE=cache))
             if got is None:
                 raise RuntimeError("a W9 process failed")
-            row = got["rows"][0]
-            overs.append(row["over_object_mib"])
+            overs.setdefault(name, []).append(got["rows"][0]["over_object_mib"])
+            rows[name] = got["rows"][0]
+    row = rows["W9-once"]
+    (compiling, cached), small = overs["W9-once"], overs["W9-small"][1]
     log(
-        f"  [W9] N={row['n_points']}: peak over the loaded object {overs[0]:.0f} MiB compiling, "
-        f"{overs[1]:.0f} MiB with the compiled kernels cached"
+        f"  [W9] N={row['n_points']}: peak over the loaded object {compiling:.0f} MiB compiling, "
+        f"{cached:.0f} MiB with the compiled kernels cached; {small:.0f} MiB on the 4,750-point "
+        f"knight (cached): the object's points add {cached - small:.0f} MiB"
     )
-    phase = f"Alg. 1: peak +{overs[1]:.0f} MiB over the object (+{overs[0]:.0f} compiling)"
-    return [dict(row, phase=phase, over_object_compiling_mib=overs[0])]
+    phase = (
+        f"Alg. 1: peak +{cached:.0f} MiB over the object (+{compiling:.0f} compiling; "
+        f"+{small:.0f} at 4,750 points: {cached - small:+.0f} MiB from the points)"
+    )
+    return [
+        dict(
+            row,
+            phase=phase,
+            over_object_compiling_mib=compiling,
+            over_small_object_mib=small,
+        )
+    ]
 
 
 def random_grasps(rng, n_points, count, fingers):
@@ -927,6 +974,7 @@ def worker(args):
         "W8": w8,
         "W9": w9,
         "W9-once": w9_once,
+        "W9-small": lambda args: w9_once(args, small=True),
     }
     out = workers[args.worker](args)
     rows, scaling = out if isinstance(out, tuple) else (out, [])

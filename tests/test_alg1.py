@@ -339,12 +339,39 @@ def test_cone_screen_keeps_every_point_the_exact_test_keeps(knight, fingers, mu,
         beyond = d.min(axis=2).max(axis=1) - CLASSIFY_TOL
         want = (inside < slack) | (beyond > -slack)
         sure = (np.abs(inside - slack) > form.rounding) & (np.abs(beyond + slack) > form.rounding)
+
         np.testing.assert_array_equal(kept[sure], want[sure])
         c1, c2_any, _, unsure = numpy_cone_classes(table, base, normals, None)
         assert not np.any((c1 | c2_any) & ~unsure & ~kept)
         dropped += int(np.sum(~kept))
         screened += 1
     assert dropped > 0  # the screen left some points out
+
+
+@pytest.mark.parametrize("block", [37, 4096, 10**9])
+def test_screen_form_is_the_float32_polygon_form_of_every_point(knight, monkeypatch, block):
+    """screen_form, built block by block: each point's (o, a, b) from polygon_wrenches over all
+    points at once, rounded to float32, along the columns, the last point repeated to whole
+    steps of LANES, and the rounding F32_BOUND_RTOL of the largest |o| + |a| + |b|."""
+    from jaxgrasp._src import cone_screen
+    from jaxgrasp._src.contact import polygon_wrenches
+    from jaxgrasp._src.tolerances import F32_BOUND_RTOL
+
+    monkeypatch.setattr(cone_screen, "WRENCH_BLOCK", block)
+    model = jg.ContactModel(4, mu=0.3, cone_edges=6)
+    whole = polygon_wrenches(
+        knight.points, knight.normals, knight.center, knight.torque_scale, model
+    )  # (N, 3, 6)
+    form = cone_screen.screen_form(knight, model)
+    n = knight.n_points
+    assert form.n_points == n and form.coordinates.shape == (18, n + (-n % cone_screen.LANES))
+    assert form.coordinates.dtype == np.float32 and form.coordinates.flags.c_contiguous
+    np.testing.assert_array_equal(
+        form.coordinates[:, :n], whole.reshape(n, 18).T.astype(np.float32)
+    )
+    assert np.all(form.coordinates[:, n:] == form.coordinates[:, n - 1 : n])
+    largest = np.max(np.linalg.norm(whole, axis=-1).sum(axis=-1))
+    assert form.rounding == F32_BOUND_RTOL * largest
 
 
 def test_the_replacement_kernel_draws_what_the_eager_fold_and_draw_did():

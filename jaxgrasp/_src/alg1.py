@@ -221,11 +221,12 @@ def _simplex_chunk(max_iter, n_points, wrenches, keys, active):
 
 @compilation.traced_tree
 class _Surface(typing.NamedTuple):
-    """The object's points and inward normals on the device, padded (by repeating point 0) to
-    whole CLASSIFY_BLOCKs, with its torque centre and scale. The classification kernels build
-    each block's wrenches from them, so that the (N, m, 6) table is never held: it is 127 MB at
-    330k points and 8 cone edges, the points and normals 16 MB. (XLA fuses those products, so
-    its wrenches may differ from object_wrenches' in the last bit.)"""
+    """The object's points and inward normals on the device, with its torque centre and scale.
+    The classification kernels build each block's wrenches from them, so that the (N, m, 6)
+    table is never held: it is 127 MB at 330k points and 8 cone edges, the points and normals 16
+    MB. (XLA fuses those products, so its wrenches may differ from object_wrenches' in the last
+    bit.) Not padded: the kernels gather the rows they are given, whole CLASSIFY_BLOCKs of them
+    (_every_point); a padded copy made on the host had left its 16 MB resident beside it."""
 
     points: jax.Array
     normals: jax.Array
@@ -234,17 +235,19 @@ class _Surface(typing.NamedTuple):
 
 
 def _surface(obj):
-    pad = -obj.n_points % CLASSIFY_BLOCK
-
-    def padded(x):
-        return jnp.asarray(np.concatenate([x, np.repeat(x[:1], pad, axis=0)]))
-
     return _Surface(
-        padded(obj.points),
-        padded(obj.normals),
+        jnp.asarray(obj.points),
+        jnp.asarray(obj.normals),
         jnp.asarray(obj.center),
         jnp.asarray(obj.torque_scale, jnp.float64),
     )
+
+
+def _every_point(n_points):
+    """Every point's row, padded with point 0 to whole CLASSIFY_BLOCKs (the kernels' rows)."""
+    rows = np.zeros(n_points + (-n_points % CLASSIFY_BLOCK), np.int64)
+    rows[:n_points] = np.arange(n_points)
+    return rows
 
 
 def _by_point_blocks(classify, model, surface, rows):
@@ -394,7 +397,6 @@ def classify_against_cone(obj, model, base, mode, held=None):
     if screens:
         size = max(size, CONE_FACETS_PADDED)
     padded = jnp.asarray(np.resize(normals, (size, 6)))
-    every = np.arange(len(surface.points))
     if u is None:
 
         def exact(rows):
@@ -413,7 +415,7 @@ def classify_against_cone(obj, model, base, mode, held=None):
                     _classify_cone,
                     surface,
                     normals[spread],
-                    every,
+                    _every_point(n_points),
                     CONE_SCREEN_SLACK,
                     static=(model,),
                 )[:2]
@@ -425,11 +427,17 @@ def classify_against_cone(obj, model, base, mode, held=None):
 
         spread = np.linspace(0, len(normals) - 1, FLAT_SCREEN_FACETS).astype(np.int64)
         screen = compilation.run(
-            _flat_screen, surface, normals[spread], u, every, CONE_SCREEN_SLACK, static=(model,)
+            _flat_screen,
+            surface,
+            normals[spread],
+            u,
+            _every_point(n_points),
+            CONE_SCREEN_SLACK,
+            static=(model,),
         )
     masks = np.zeros((3, n_points), bool)
     if screen is None:
-        masks[:] = np.asarray(exact(every))[:, :n_points]
+        masks[:] = np.asarray(exact(_every_point(n_points)))[:, :n_points]
     else:
         # The screen, a necessary condition of each mask, leaves the points that may be in C1
         # or C2 (1-20% with four fingers on the knight and the YCB drill, about 11% with

@@ -26,6 +26,7 @@ import numpy as np
 
 from jaxgrasp._src.contact import polygon_wrenches
 from jaxgrasp._src.polygon_facets import POLYGON_TERMS, polygon_terms
+from jaxgrasp._src.sizes import WRENCH_BLOCK
 from jaxgrasp._src.tolerances import CLASSIFY_TOL, CONE_SCREEN_SLACK, F32_BOUND_RTOL
 
 # Points a step: one vector of float32 lanes, so that the eight edges' running minima and the
@@ -47,22 +48,27 @@ class ScreenForm(typing.NamedTuple):
 def screen_form(obj, model):
     """ScreenForm of an object's wrenches under a model, from its points and normals
     (contact.polygon_wrenches: no (N, m, 6) table, and no fit; without friction a = b = 0), or
-    None where the model has more than polygon_facets.POLYGON_TERMS cone edges."""
+    None where the model has more than polygon_facets.POLYGON_TERMS cone edges.
+
+    Built WRENCH_BLOCK points at a time: the float64 form of all points at once, with NumPy's
+    temporaries of its cross products, had held about 115 MiB more at 330k points than the
+    float32 coordinates kept (and each row is computed alike, whatever the rows around it)."""
     edges = model.wrenches_per_contact
     if edges > POLYGON_TERMS:
         return None
-    polygons = polygon_wrenches(obj.points, obj.normals, obj.center, obj.torque_scale, model)
-    scale = float(np.max(np.sum(np.linalg.norm(polygons, axis=-1), axis=-1)))  # >= every |w_e|
-    coordinates = polygons.reshape(-1, 18).astype(np.float32)
-    coordinates = np.concatenate(
-        [coordinates, coordinates[-1:].repeat(-len(coordinates) % LANES, 0)]
-    )
-    return ScreenForm(
-        np.ascontiguousarray(coordinates.T),
-        polygon_terms(edges),
-        obj.n_points,
-        F32_BOUND_RTOL * scale,
-    )
+    n_points = obj.n_points
+    columns = n_points + (-n_points % LANES)
+    coordinates = np.empty((18, columns), np.float32)
+    scale = 0.0  # >= every |w_e|: the largest |o| + |a| + |b|
+    for start in range(0, n_points, WRENCH_BLOCK):
+        rows = slice(start, min(start + WRENCH_BLOCK, n_points))
+        polygons = polygon_wrenches(
+            obj.points[rows], obj.normals[rows], obj.center, obj.torque_scale, model
+        )
+        scale = max(scale, float(np.max(np.sum(np.linalg.norm(polygons, axis=-1), axis=-1))))
+        coordinates[:, rows] = polygons.reshape(-1, 18).T
+    coordinates[:, n_points:] = coordinates[:, n_points - 1 : n_points]  # whole steps of LANES
+    return ScreenForm(coordinates, polygon_terms(edges), n_points, F32_BOUND_RTOL * scale)
 
 
 def screen(form, normals):
