@@ -159,6 +159,23 @@ def test_initial_sets_are_uniform_and_distinct():
     assert chisquare(observed).pvalue > 1e-4
 
 
+@pytest.mark.parametrize("restarts,size", [(1, 3), (37, 3), (64, 2), (5, 5)])
+def test_restart_starts_are_each_keys_own_draws(restarts, size):
+    """The restarts' starts in one padded kernel are what each key draws alone, eagerly: its
+    first S (_initial_set) and its replacements' key (the second of its split), bit for bit,
+    whatever the number of restarts beside it."""
+    from jaxgrasp._src import alg1
+
+    with jax.enable_x64(True):
+        keys = np.asarray(alg1.restart_keys(3, 11, restarts))
+        starts = alg1._restart_starts(keys, 1000, size)
+        assert len(starts) == restarts
+        for key, (base, step) in zip(keys, starts):
+            np.testing.assert_array_equal(base, np.asarray(alg1._initial_set(key, 1000, size)))
+            np.testing.assert_array_equal(step, np.asarray(alg1._split(key)[1]))
+            assert base.dtype == np.int64 and step.dtype == np.uint32
+
+
 @pytest.mark.parametrize("model", [jg.ContactModel(4, mu=0.5), jg.ContactModel(7)])
 def test_wrench_rows_and_blocks_are_the_table_bit_for_bit(knight, model):
     """Frictional Algorithm 1 never builds the (N, m, 6) table: the rows it computes instead

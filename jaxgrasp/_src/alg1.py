@@ -355,9 +355,13 @@ _replacement_jit = jax.jit(
 _nearest_jit = jax.jit(_nearest)
 
 
-_initial_jit = jax.jit(
-    lambda n_points, size, key: _initial_set(key, n_points, size), static_argnums=(0, 1)
-)
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _starts_jit(n_points, size, keys):
+    """Every restart's first S and replacement key, (R, size) and (R, 2), in one kernel."""
+    return (
+        jax.vmap(lambda key: _initial_set(key, n_points, size))(keys),
+        jax.vmap(lambda key: _split(key)[1])(keys),
+    )
 
 
 def classify_against_cone(obj, model, base, mode, held=None):
@@ -452,19 +456,23 @@ def classify_against_cone(obj, model, base, mode, held=None):
     return c1, c2_any if mode == "any" else c2_all
 
 
-def _restart_start(key, n_points, size):
-    """What a restart draws from its key before its loop: its first S (size contacts of
-    n_points) and the key of its replacements."""
-    base = np.asarray(compilation.run(_initial_jit, key, static=(n_points, size)))
-    return base, np.asarray(_split(key)[1])
+def _restart_starts(keys, n_points, size):
+    """What each restart draws from its (R, 2) key before its loop: a list of R (its first S,
+    size contacts of n_points; the key of its replacements). One kernel for them all, R padded
+    to a power of two (a few compiled shapes): one eager split a restart had cost 0.26 ms, and
+    in a new process the first 100 took 0.96 s."""
+    keys = np.asarray(keys)
+    padded = np.resize(keys, (bucket(len(keys)), keys.shape[1]))
+    bases, steps = compilation.run(_starts_jit, padded, static=(n_points, size))
+    return list(zip(np.asarray(bases)[: len(keys)], np.asarray(steps)[: len(keys)]))
 
 
 def _cone_search(obj, model, held, key, size, mode, max_iter, start=None):
     """One restart of the general case on the host: Qhull per iteration, JAX classification.
     held: _held(obj, model), shared by every restart (one device copy of the surface); start:
-    _restart_start's, when the caller has it."""
+    _restart_starts' for its key, when the caller has it."""
     n_points = obj.n_points
-    base, step_key = _restart_start(key, n_points, size) if start is None else start
+    base, step_key = _restart_starts([key], n_points, size)[0] if start is None else start
     explored = np.zeros(n_points, bool)
     iteration = 0
     while True:
@@ -679,11 +687,11 @@ def _cone_restarts(obj, model, keys, size, mode, max_iter):
     (helper processes for many restarts: the loops hold the GIL much of the time, and two
     threads ran 100 restarts of the knight with four fingers only 1.45 times faster than one)."""
     _HELD[:] = [(obj, model), _held(obj, model)]  # for this process; helpers make theirs
-    # Every restart's start made here (a few milliseconds for 100): the first S's kernel does
-    # not serialise for the helpers (compilation.portable_kernels), which compiled it anew, 0.4
-    # s each, and the split of the key was 0.19 s of a helper's first restart.
+    # Every restart's start made here (one kernel for all): the first S's kernel does not
+    # serialise for the helpers (compilation.portable_kernels), which compiled it anew, 0.4 s
+    # each, and the split of the key was 0.19 s of a helper's first restart.
     keys = np.asarray(keys)
-    starts = [_restart_start(key, obj.n_points, size) for key in keys]
+    starts = _restart_starts(keys, obj.n_points, size)
     # The replacement's two kernels, which only restarts that go on past their first S need:
     # made here ahead, they reach the helpers of later calls with the others (a helper that
     # met them first compiled them, 0.5-0.7 s in the middle of a run).
@@ -725,7 +733,7 @@ def _held(obj, model):
 
 def _cone_restart(shared, item):
     """One restart of the cone search; shared = (obj, model, size, mode, max_iter), item =
-    (its key, _restart_start's)."""
+    (its key, _restart_starts')."""
     obj, model, size, mode, max_iter = shared
     key, start = item
     with jax.enable_x64(True):
