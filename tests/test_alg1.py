@@ -365,6 +365,40 @@ def test_cone_screen_keeps_every_point_the_exact_test_keeps(knight, fingers, mu,
     assert dropped > 0  # the screen left some points out
 
 
+@pytest.mark.parametrize("fingers,mu,edges", [(4, 0.2, 8), (5, 0.5, 5), (8, 0.0, 1)])
+def test_cone_classes_in_float32_are_numpys_where_sure(knight, fingers, mu, edges):
+    """cone_screen.classes against every facet of cone(S), in float32: where it says sure,
+    NumPy's float64 masks (C1, C2 any, C2 all); every point whose float64 deciding value lies
+    within half its margin of the tolerance (S's own points among them) is left unsure, for the
+    exact test; and few are."""
+    from jaxgrasp._src import cone_screen, hull
+    from jaxgrasp._src.contact import object_wrenches
+    from jaxgrasp._src.tolerances import CLASSIFY_TOL
+
+    model = jg.ContactModel(fingers, mu=mu, cone_edges=max(edges, 3))
+    table = object_wrenches(knight, model)
+    form = cone_screen.screen_form(knight, model)
+    rng = np.random.default_rng(fingers + edges)
+    rows = np.arange(knight.n_points)
+    tried = 0
+    while tried < 3:
+        base = rng.choice(knight.n_points, fingers - 1, replace=False)
+        facets = hull.cone_facets(table[base].reshape(-1, 6))
+        if facets is None or len(facets[0]) == 0 or facets[1] is not None:
+            continue
+        normals = facets[0]
+        c1, c2_any, c2_all, sure = cone_screen.classes(form, normals, rows)
+        d = table @ normals.T  # (N, m, F)
+        values = [d.max(axis=(1, 2)), d.min(axis=2).max(axis=1), d.min(axis=(1, 2))]
+        for got, value in zip((c1, c2_any, c2_all), values):
+            want = value < CLASSIFY_TOL if got is c1 else value > CLASSIFY_TOL
+            np.testing.assert_array_equal(got[sure], want[sure])
+        near = np.any([np.abs(v - CLASSIFY_TOL) < form.rounding / 2 for v in values], axis=0)
+        assert near[base].all() and not np.any(near & sure)
+        assert np.mean(~sure) < 0.01
+        tried += 1
+
+
 @pytest.mark.parametrize("block", [37, 4096, 10**9])
 def test_screen_form_is_the_float32_polygon_form_of_every_point(knight, monkeypatch, block):
     """screen_form, built block by block: each point's (o, a, b) from polygon_wrenches over all

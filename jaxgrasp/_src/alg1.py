@@ -392,6 +392,8 @@ def classify_against_cone(obj, model, base, mode, held=None):
             )
         return in_s, both & ~in_s
     surface, form = _held(obj, model) if held is None else held
+    if form is not None:
+        from jaxgrasp._src import cone_screen  # (numba: imported where it is used)
     # The compiled screen always runs (over every facet of a cone with no more than
     # CONE_SCREEN_FACETS), so that the exact test meets one or two shapes, CLASSIFY_CALL points
     # and at least CONE_FACETS_PADDED facets: a cone of few facets tested on every point would
@@ -410,8 +412,6 @@ def classify_against_cone(obj, model, base, mode, held=None):
         if screens:  # CONE_SCREEN_FACETS spread over Qhull's list
             spread = np.linspace(0, len(normals) - 1, CONE_SCREEN_FACETS).astype(np.int64)
             if form is not None:  # the compiled screen on the polygon form (cone_screen)
-                from jaxgrasp._src import cone_screen
-
                 few = normals if len(normals) <= CONE_SCREEN_FACETS else normals[spread]
                 screen = (cone_screen.screen(form, few),)
             else:
@@ -448,9 +448,17 @@ def classify_against_cone(obj, model, base, mode, held=None):
         # three); the exact test meets only those, CLASSIFY_CALL at a time (one compiled
         # shape). A point's masks do not depend on the points beside it.
         rows = np.flatnonzero(np.any([np.asarray(x)[:n_points] for x in screen], axis=0))
+        if form is not None and u is None:
+            # the compiled loop decides the points left against every facet, in float32, where
+            # its rounding cannot change a mask; the exact test gets the others, a few points
+            # near S's own (whose masks are set below) or on a facet's plane
+            c1, c2_any, c2_all, sure = cone_screen.classes(form, normals, rows)
+            masks[:, rows] = c1, c2_any, c2_all
+            rows = rows[~sure & ~in_s[rows]]
         for start in range(0, len(rows), CLASSIFY_CALL):
             part = rows[start : start + CLASSIFY_CALL]
-            masks[:, part] = np.asarray(exact(np.resize(part, CLASSIFY_CALL)))[:, : len(part)]
+            call = CLASSIFY_BLOCK if len(part) <= CLASSIFY_BLOCK else CLASSIFY_CALL
+            masks[:, part] = np.asarray(exact(np.resize(part, call)))[:, : len(part)]
     c1, c2_any, c2_all = masks
     c1[base], c2_any[base], c2_all[base] = True, False, False
     return c1, c2_any if mode == "any" else c2_all

@@ -1,10 +1,13 @@
-"""Algorithm 1's screen of every point against a few facets of cone(S), compiled (numba).
+"""Algorithm 1's screen of every point against a few facets of cone(S), and its classes of
+the points left against all of them, compiled (numba).
 
 A frictional contact completes S when one of its wrenches lies strictly inside C2 = -int
 cone(S), and lies in C1 when all of them are in cone(S); both hold against every subset of
 cone(S)'s facets when they hold against all. So `alg1` screens every point against
 CONE_SCREEN_FACETS of the facets, each test loosened by a slack, and classifies only the points
-left against all of them (its XLA kernel, whose masks decide).
+left against all of them: `classes`, the same loop over every facet, decides each mask in
+float32 where the value that decides it lies further than the rounding from CLASSIFY_TOL, and
+leaves the rest (S's own points, a few beside them) to the exact XLA kernel. The same masks.
 
 The screen reads the polygon form of the object's wrenches (`contact.polygon_wrenches`:
 w_e = o + cos θ_e a + sin θ_e b), in float32: a facet normal's products with a point's m
@@ -15,6 +18,8 @@ necessary condition of the exact test and changes no result. Against 32 facets i
 0.69-0.82 ms on the YCB drill (16,382 points, 8 edges) and 0.19 on the knight (4,750), against
 3.2-3.4 and 1.0 for the XLA screen, which built each block's wrenches from its points and
 normals (session 29, one core, the same process; the form itself takes 25 ms at 62,500 points).
+Reading the points through a list of rows (so that `classes` takes those the screen left) made
+the screen 0.63-0.66 ms against 0.52-0.54 (session 31, six cones of the drill).
 """
 
 from __future__ import annotations
@@ -76,19 +81,41 @@ def screen(form, normals):
     normals of cone(S) (a_f·s <= 0 for s in S): every wrench within the slack of cone(S), or
     one whose products with every normal exceed CLASSIFY_TOL less the slack."""
     slack = CONE_SCREEN_SLACK + form.rounding
+    highest, best, _ = _extremes(form, normals, np.arange(form.n_points))
+    return (highest < CLASSIFY_TOL + slack) | (best > CLASSIFY_TOL - slack)
+
+
+def classes(form, normals, rows):
+    """Algorithm 1's classes of the points `rows` (R,) against all the (F, 6) facet normals of
+    cone(S), decided in float32 where its rounding cannot change them: (c1, c2_any, c2_all,
+    sure), each (R,) bool, the first three alg1._classify_cone's masks where `sure` (every
+    value that decides them further than the rounding from CLASSIFY_TOL), to be computed
+    exactly elsewhere where not (a point within 1e-5 of the largest wrench of the tolerance:
+    rare). In float64 on XLA the same test took 1.4 ms for 512 points and 128 facets, 6.7 ms
+    of a 13 ms restart of Algorithm 1 on the YCB drill."""
+    highest, best, worst = _extremes(form, normals, rows)
+    margin = np.float32(form.rounding)
+    sure = np.ones(len(rows), bool)
+    for value in (highest, best, worst):
+        sure &= np.abs(value - np.float32(CLASSIFY_TOL)) > margin
+    return highest < CLASSIFY_TOL, best > CLASSIFY_TOL, worst > CLASSIFY_TOL, sure
+
+
+def _extremes(form, normals, rows):
+    """(highest, best, worst), each (R,) float32 for the points `rows`: max_{e,f} n_f·w_e,
+    max_e min_f n_f·w_e and min_e min_f n_f·w_e over the (F, 6) normals."""
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
     normals = np.ascontiguousarray(normals, dtype=np.float32)
-    kept = _screen(
-        form.coordinates, form.terms, normals, CLASSIFY_TOL + slack, CLASSIFY_TOL - slack
-    )
-    return kept[: form.n_points]
+    out = np.empty((3, len(rows) + (-len(rows) % LANES)), np.float32)
+    _extremes_loop(form.coordinates, form.terms, normals, rows, out)
+    return out[0, : len(rows)], out[1, : len(rows)], out[2, : len(rows)]
 
 
 @numba.njit(cache=True)
-def _screen(coordinates, terms, normals, inside, beyond):
-    """screen's loop: a point is kept when max_{e,f} n_f·w_e < inside, or for some edge e
-    min_f n_f·w_e > beyond (coordinates (18, N'), N' a multiple of LANES)."""
-    n = coordinates.shape[1]
-    kept = np.zeros(n, np.bool_)
+def _extremes_loop(coordinates, terms, normals, rows, out):
+    """_extremes' loop, LANES points a step (a step past the last row repeats its first), into
+    out (3, R') with R' the rows padded to whole steps."""
+    n = len(rows)
     c0, c1, c2, c3 = terms[0, 0], terms[1, 0], terms[2, 0], terms[3, 0]
     c4, c5, c6, c7 = terms[4, 0], terms[5, 0], terms[6, 0], terms[7, 0]
     s0, s1, s2, s3 = terms[0, 1], terms[1, 1], terms[2, 1], terms[3, 1]
@@ -98,7 +125,10 @@ def _screen(coordinates, terms, normals, inside, beyond):
     least = np.empty((8, LANES), coordinates.dtype)  # per edge, its least product so far
     lanes = np.uint64(LANES)
     for start in range(0, n, LANES):
-        x[:] = coordinates[:, start : start + LANES]
+        for t in range(LANES):
+            i = rows[start + t] if start + t < n else rows[start]
+            for k in range(18):
+                x[k, t] = coordinates[k, i]
         highest[:] = -np.inf
         least[:] = np.inf
         for f in range(normals.shape[0]):
@@ -129,8 +159,10 @@ def _screen(coordinates, terms, normals, inside, beyond):
                 least[6, t] = min(least[6, t], d6)
                 least[7, t] = min(least[7, t], d7)
         for t in range(LANES):
-            best = least[0, t]
+            best, worst = least[0, t], least[0, t]
             for e in range(1, 8):
                 best = max(best, least[e, t])
-            kept[start + t] = highest[t] < inside or best > beyond
-    return kept
+                worst = min(worst, least[e, t])
+            out[0, start + t] = highest[t]
+            out[1, start + t] = best
+            out[2, start + t] = worst
