@@ -18,8 +18,6 @@ necessary condition of the exact test and changes no result. Against 32 facets i
 0.69-0.82 ms on the YCB drill (16,382 points, 8 edges) and 0.19 on the knight (4,750), against
 3.2-3.4 and 1.0 for the XLA screen, which built each block's wrenches from its points and
 normals (session 29, one core, the same process; the form itself takes 25 ms at 62,500 points).
-Reading the points through a list of rows (so that `classes` takes those the screen left) made
-the screen 0.63-0.66 ms against 0.52-0.54 (session 31, six cones of the drill).
 """
 
 from __future__ import annotations
@@ -81,7 +79,7 @@ def screen(form, normals):
     normals of cone(S) (a_f·s <= 0 for s in S): every wrench within the slack of cone(S), or
     one whose products with every normal exceed CLASSIFY_TOL less the slack."""
     slack = CONE_SCREEN_SLACK + form.rounding
-    highest, best, _ = _extremes(form, normals, np.arange(form.n_points))
+    highest, best, _ = _extremes(form, normals, None)
     return (highest < CLASSIFY_TOL + slack) | (best > CLASSIFY_TOL - slack)
 
 
@@ -103,18 +101,21 @@ def classes(form, normals, rows):
 
 def _extremes(form, normals, rows):
     """(highest, best, worst), each (R,) float32 for the points `rows`: max_{e,f} n_f·w_e,
-    max_e min_f n_f·w_e and min_e min_f n_f·w_e over the (F, 6) normals."""
-    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    max_e min_f n_f·w_e and min_e min_f n_f·w_e over the (F, 6) normals (rows None: every
+    point)."""
+    every = rows is None
+    rows = np.arange(form.n_points) if every else np.ascontiguousarray(rows, dtype=np.int64)
     normals = np.ascontiguousarray(normals, dtype=np.float32)
     out = np.empty((3, len(rows) + (-len(rows) % LANES)), np.float32)
-    _extremes_loop(form.coordinates, form.terms, normals, rows, out)
+    _extremes_loop(form.coordinates, form.terms, normals, rows, every, out)
     return out[0, : len(rows)], out[1, : len(rows)], out[2, : len(rows)]
 
 
 @numba.njit(cache=True)
-def _extremes_loop(coordinates, terms, normals, rows, out):
+def _extremes_loop(coordinates, terms, normals, rows, every, out):
     """_extremes' loop, LANES points a step (a step past the last row repeats its first), into
-    out (3, R') with R' the rows padded to whole steps."""
+    out (3, R') with R' the rows padded to whole steps; every: the rows are all the points, in
+    order, read as slices (the screen on the YCB drill: 0.59-0.61 ms, 0.63-0.66 through rows)."""
     n = len(rows)
     c0, c1, c2, c3 = terms[0, 0], terms[1, 0], terms[2, 0], terms[3, 0]
     c4, c5, c6, c7 = terms[4, 0], terms[5, 0], terms[6, 0], terms[7, 0]
@@ -125,10 +126,13 @@ def _extremes_loop(coordinates, terms, normals, rows, out):
     least = np.empty((8, LANES), coordinates.dtype)  # per edge, its least product so far
     lanes = np.uint64(LANES)
     for start in range(0, n, LANES):
-        for t in range(LANES):
-            i = rows[start + t] if start + t < n else rows[start]
-            for k in range(18):
-                x[k, t] = coordinates[k, i]
+        if every:  # rows are 0, 1, ...: a slice (the form is padded to whole steps)
+            x[:] = coordinates[:, start : start + LANES]
+        else:
+            for t in range(LANES):
+                i = rows[start + t] if start + t < n else rows[start]
+                for k in range(18):
+                    x[k, t] = coordinates[k, i]
         highest[:] = -np.inf
         least[:] = np.inf
         for f in range(normals.shape[0]):
