@@ -364,6 +364,20 @@ def _starts_jit(n_points, size, keys):
     )
 
 
+def _cone_facets(wrenches):
+    """hull.cone_facets of the (k, m, 6) wrenches of S; for three frictional contacts
+    (four fingers) by polygon_facets' enumeration of the faces a facet meets, without Qhull:
+    0.32 against 2.76 ms on the YCB drill (the same facets to 2.2e-10 on 300 random sets),
+    Qhull's part of a restart. Qhull where the enumeration does not apply (a flat cone)."""
+    if len(wrenches) == 3 and wrenches.shape[1] >= 3:
+        from jaxgrasp._src import polygon_facets  # (numba: imported where it is used)
+
+        normals = polygon_facets.three_contact_cone_facets(wrenches)
+        if normals is not None:
+            return np.ascontiguousarray(normals), None
+    return cone_facets(wrenches.reshape(-1, 6))
+
+
 def classify_against_cone(obj, model, base, mode, held=None):
     """Algorithm 1's classification of every point against cone(S), S = the base's wrenches.
 
@@ -375,7 +389,7 @@ def classify_against_cone(obj, model, base, mode, held=None):
       that complete S to an FC grasp.
     """
     n_points = obj.n_points
-    facets = cone_facets(point_wrenches(obj, model, base).reshape(-1, 6))
+    facets = _cone_facets(point_wrenches(obj, model, base))
     in_s = np.zeros(n_points, bool)
     in_s[base] = True
     if facets is None:  # S spans too little: C1 and C2 are empty

@@ -269,3 +269,145 @@ def polygon_form(table, fit_rtol=FIT_RTOL):
         ):
             return None
     return polygons.astype(np.float32), polygon_terms(edges)
+
+
+# cone(S) of three contacts (frictional Algorithm 1, four fingers): the facets of the cone
+# their wrenches generate are hyperplanes through the origin, n·w <= 0 for every wrench.
+# With z_k = (n·o_k, n·a_k, n·b_k) (not centred), n·w_kj = g_j·z_k, and a face fixes z_k up to
+# homogeneous parameters: the whole polygon z_k = 0, an edge (e, e+1) t (g_e x g_{e+1}), a
+# vertex e any vector orthogonal to g_e, a polygon missed any z_k. A hyperplane through the
+# origin spanned by five of the wrenches has four parameters in all, and N^T z = 0 (three
+# equations) fixes them up to scale: a whole polygon, an edge and a missed one (6 m), a whole
+# one and two vertices (3 m^2), two edges and a vertex (3 m^3).
+
+
+@functools.lru_cache(maxsize=16)
+def _cone_kinds(m):
+    """Every candidate facet of the cone of three m-gons: vectors (V, 3) as in _kinds, and
+    columns (4, K): each candidate's four parameters as polygon * V + vector."""
+    _, _, vectors, _, _, _ = _kinds(m)
+    free = {
+        "F": lambda e: [],
+        "E": lambda e: [e],
+        "V": lambda e: [m + 2 * e, m + 2 * e + 1],
+        "U": lambda e: [3 * m, 3 * m + 1, 3 * m + 2],
+    }
+    shapes = set(itertools.permutations("FEU")) | set(itertools.permutations("FVV"))
+    shapes |= set(itertools.permutations("EEV"))
+    columns = []
+    for shape in sorted(shapes):
+        for faces in itertools.product(*[range(m) if s in "EV" else [0] for s in shape]):
+            columns.append(
+                [
+                    k * len(vectors) + v
+                    for k, (s, e) in enumerate(zip(shape, faces))
+                    for v in free[s](e)
+                ]
+            )
+    return vectors, np.array(columns).T.copy()
+
+
+@numba.njit(cache=True)
+def _cone_candidates(w, u, s, vt, vectors, columns):
+    """(normals (K, 6), facet (K,)) of one set's K candidates, from its (3, m, 6) wrenches w
+    and the SVD u, s, vt of its (9, 6) L = [o; a; b] (rows polygon-major): for each, the null
+    vector of its (3, 4) system by cofactors, the normal n = L^+ z, unit, and its side: a facet
+    when every wrench is on one side of it (within FACET_TOL), with n pointing away from them.
+    A candidate whose cofactors are all at most RANK_RTOL of the set's largest is none."""
+    m = w.shape[1]
+    V, K = vectors.shape[0], columns.shape[1]
+    system = np.empty((3 * V, 3))  # each free parameter's column of N^T z
+    normal = np.empty((3 * V, 6))  # its part of n
+    for k in range(3):
+        for v in range(V):
+            for j in range(3):
+                x = 0.0
+                for i in range(3):
+                    x += vectors[v, i] * u[3 * k + i, 6 + j]
+                system[k * V + v, j] = x
+            for c in range(6):
+                x = 0.0
+                for i in range(3):
+                    y = 0.0
+                    for j in range(6):
+                        y += vt[j, c] / s[j] * u[3 * k + i, j]
+                    x += vectors[v, i] * y
+                normal[k * V + v, c] = x
+    cofactors = np.empty((K, 4))
+    top = 0.0
+    for e in range(K):
+        a, b = system[columns[0, e]], system[columns[1, e]]
+        c, d = system[columns[2, e]], system[columns[3, e]]
+        cofactors[e, 0] = _det(b, c, d)
+        cofactors[e, 1] = -_det(a, c, d)
+        cofactors[e, 2] = _det(a, b, d)
+        cofactors[e, 3] = -_det(a, b, c)
+        for i in range(4):
+            top = max(top, abs(cofactors[e, i]))
+    normals = np.zeros((K, 6))
+    facet = np.zeros(K, np.bool_)
+    n = np.empty(6)
+    for e in range(K):
+        size = 0.0
+        for i in range(4):
+            size = max(size, abs(cofactors[e, i]))
+        if not size > RANK_RTOL * top:
+            continue
+        length = 0.0
+        for c in range(6):
+            x = 0.0
+            for i in range(4):
+                x += cofactors[e, i] * normal[columns[i, e], c]
+            n[c] = x
+            length += x * x
+        length = np.sqrt(length)
+        if not length > 0.0:
+            continue
+        high, low = -np.inf, np.inf
+        for k in range(3):
+            for i in range(m):
+                x = 0.0
+                for c in range(6):
+                    x += n[c] * w[k, i, c]
+                x /= length
+                high, low = max(high, x), min(low, x)
+            if high > FACET_TOL and low < -FACET_TOL:
+                break
+        if high <= FACET_TOL:
+            facet[e] = True
+            for c in range(6):
+                normals[e, c] = n[c] / length
+        elif low >= -FACET_TOL:
+            facet[e] = True
+            for c in range(6):
+                normals[e, c] = -n[c] / length
+    return normals, facet
+
+
+def three_contact_cone_facets(wrenches):
+    """The unit facet normals of the cone that three contacts' wrenches generate, pointing away
+    from them (n·w <= 0), in float64, each facet once, or None for a set not of the module's
+    form (a fit that leaves more than rounding) or whose wrenches do not span R^6.
+
+    Args:
+      wrenches: (3, m, 6) the three contacts' m cone-edge wrenches, in the order of
+        `contact.edge_directions` (m >= 3).
+    Returns:
+      (F, 6) normals ((0, 6) when the cone is all of R^6), or None.
+    """
+    w = np.asarray(wrenches, dtype=np.float64)
+    if w.shape[1] > MAX_EDGES:  # (its candidates grow as m^3)
+        return None
+    g, fit, _, _, _, _ = _kinds(w.shape[1])
+    planes = fit @ w  # (3, 3, 6): each polygon's (o, a, b)
+    if np.max(np.abs(g @ planes - w)) > FIT_RTOL * np.max(np.abs(w)):
+        return None
+    u, s, vt = np.linalg.svd(planes.reshape(9, 6))
+    if not s[-1] > RANK_RTOL * s[0]:
+        return None
+    vectors, columns = _cone_kinds(w.shape[1])
+    normals, facet = _cone_candidates(w, u, s, vt, vectors, columns)
+    normals = normals[facet]
+    # a facet through more wrenches than it needs is found once for each five of them
+    first = np.unique(np.round(normals, 9) + 0.0, axis=0, return_index=True)[1]
+    return normals[np.sort(first)]
