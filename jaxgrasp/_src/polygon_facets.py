@@ -1,4 +1,5 @@
-"""The facets of the hull of three frictional contacts' wrenches, without Qhull.
+"""The facets of the hull of three frictional contacts' wrenches, and of the cone they
+generate, without Qhull.
 
 Frictional Algorithm 2 bounds candidates along the facet normals of the hull of the grasp
 without each contact (`alg2_hull._directions`): with four fingers, three contacts, 3m wrenches
@@ -31,6 +32,10 @@ shape) and 0.45 a set through Qhull (`alg2_hull._rest_directions`; timeit, in se
 quick sitting). The bound needs no more: any unit direction gives one, and the results are
 Qhull's (tests/test_polygon_facets.py). A set not of the form above (a fit that leaves more
 than rounding, or wrenches that do not span R^6) is None, and the caller asks Qhull.
+
+`three_contact_cone_facets` does the same for cone(S) of frictional Algorithm 1 with four
+fingers (its facets pass through the origin, so each kind has one parameter more, fixed up to
+scale: see the comment above it): 0.32 ms a set on the YCB drill against Qhull's 2.76.
 
 `polygon_form` writes a whole wrench table in that form, (o, a, b) of each point, for
 frictional Algorithm 2's float32 first pass (`bound_loops`), and `polygon_terms` the (cos θ_e,
