@@ -70,6 +70,27 @@ POLYGON_TERMS = 8
 FACET_TOL = 1e-9
 
 
+def _free_parameters(m):
+    """Each kind of face's free parameters in a polygon's z, as rows of _kinds' vectors: a
+    whole polygon none, edge e one (g_e x g_{e+1}), vertex e two (its complement), a polygon
+    missed three (the unit vectors)."""
+    return {
+        "F": lambda e: [],
+        "E": lambda e: [e],
+        "V": lambda e: [m + 2 * e, m + 2 * e + 1],
+        "U": lambda e: [3 * m, 3 * m + 1, 3 * m + 2],
+    }
+
+
+def _candidate_faces(m, kinds):
+    """Every (shape, faces) of three m-gons: each permutation of the kinds (three letters of
+    _free_parameters), in sorted order, with every edge or vertex index where it has one."""
+    shapes = set().union(*(itertools.permutations(kind) for kind in kinds))
+    for shape in sorted(shapes):
+        for faces in itertools.product(*[range(m) if s in "EV" else [0] for s in shape]):
+            yield shape, faces
+
+
 @functools.lru_cache(maxsize=16)
 def _kinds(m):
     """Every candidate facet of three m-gons, as arrays (the kernel's constants).
@@ -89,24 +110,16 @@ def _kinds(m):
     edge = np.cross(g, np.roll(g, -1, axis=0))
     vertex = np.linalg.svd(g[:, None, :])[2][:, 1:, :]  # (m, 2, 3): g_e's complement
     vectors = np.concatenate([edge, vertex.reshape(-1, 3), np.eye(3)])
-    free = {
-        "F": lambda e: [],
-        "E": lambda e: [e],
-        "V": lambda e: [m + 2 * e, m + 2 * e + 1],
-        "U": lambda e: [3 * m, 3 * m + 1, 3 * m + 2],
-    }
-    shapes = set(itertools.permutations("EEE")) | set(itertools.permutations("VEF"))
-    shapes |= set(itertools.permutations("FFU"))
+    free = _free_parameters(m)
     columns, touched, edges = [], [], []
-    for shape in sorted(shapes):
-        for faces in itertools.product(*[range(m) if s in "EV" else [0] for s in shape]):
-            column, is_edge = [], []
-            for k, (s, e) in enumerate(zip(shape, faces)):
-                column += [k * len(vectors) + v for v in free[s](e)]
-                is_edge += [s == "E"] * len(free[s](e))
-            columns.append(column)
-            touched.append([s != "U" for s in shape])
-            edges.append(is_edge)
+    for shape, faces in _candidate_faces(m, ("EEE", "VEF", "FFU")):
+        column, is_edge = [], []
+        for k, (s, e) in enumerate(zip(shape, faces)):
+            column += [k * len(vectors) + v for v in free[s](e)]
+            is_edge += [s == "E"] * len(free[s](e))
+        columns.append(column)
+        touched.append([s != "U" for s in shape])
+        edges.append(is_edge)
     columns, edges = np.array(columns).T.copy(), np.array(edges).T.copy()
     return g, np.linalg.pinv(g), vectors, columns, np.array(touched, float), edges
 
@@ -291,24 +304,13 @@ def _cone_kinds(m):
     """Every candidate facet of the cone of three m-gons: vectors (V, 3) as in _kinds, and
     columns (4, K): each candidate's four parameters as polygon * V + vector."""
     _, _, vectors, _, _, _ = _kinds(m)
-    free = {
-        "F": lambda e: [],
-        "E": lambda e: [e],
-        "V": lambda e: [m + 2 * e, m + 2 * e + 1],
-        "U": lambda e: [3 * m, 3 * m + 1, 3 * m + 2],
-    }
-    shapes = set(itertools.permutations("FEU")) | set(itertools.permutations("FVV"))
-    shapes |= set(itertools.permutations("EEV"))
+    free = _free_parameters(m)
     columns = []
-    for shape in sorted(shapes):
-        for faces in itertools.product(*[range(m) if s in "EV" else [0] for s in shape]):
-            columns.append(
-                [
-                    k * len(vectors) + v
-                    for k, (s, e) in enumerate(zip(shape, faces))
-                    for v in free[s](e)
-                ]
-            )
+    for shape, faces in _candidate_faces(m, ("FEU", "FVV", "EEV")):
+        parameters = zip(shape, faces)
+        columns.append(
+            [k * len(vectors) + v for k, (s, e) in enumerate(parameters) for v in free[s](e)]
+        )
     return vectors, np.array(columns).T.copy()
 
 
