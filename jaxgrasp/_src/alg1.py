@@ -7,9 +7,11 @@ S nearest to it in wrench space, and the search goes on.
 
 Seven frictionless contacts: S is a 6x6 basis, cone coordinates λ = S^-T w come from one inverse,
 and the whole loop runs in JAX (lax.while_loop; restarts in chunks through lax.map).
-Otherwise cone(S) has facets that Qhull finds (hull of S ∪ {O}); a compiled loop screens every
-point against a few of them (`cone_screen`; a jitted kernel for three fingers, whose cone is
-flat), and a jitted kernel classifies the points left against all.
+Otherwise cone(S) has facets that Qhull finds (hull of S ∪ {O}), or with four fingers an
+enumeration of the faces they meet (`polygon_facets`); a compiled loop screens every point
+against a few of them (`cone_screen`; a jitted kernel for three fingers, whose cone is flat),
+and the points left are classified against all: by the same loop in float32 where rounding
+cannot decide (four or more fingers), by a jitted float64 kernel otherwise.
 """
 
 from __future__ import annotations
@@ -368,7 +370,8 @@ def _cone_facets(wrenches):
     """hull.cone_facets of the (k, m, 6) wrenches of S; for three frictional contacts
     (four fingers) by polygon_facets' enumeration of the faces a facet meets, without Qhull:
     0.32 against 2.76 ms on the YCB drill (the same facets to 2.2e-10 on 300 random sets),
-    Qhull's part of a restart. Qhull where the enumeration does not apply (a flat cone)."""
+    where Qhull had been a quarter of a restart. Qhull where the enumeration does not apply (a
+    flat cone, wrenches not of polygon form)."""
     if len(wrenches) == 3 and wrenches.shape[1] >= 3:
         from jaxgrasp._src import polygon_facets  # (numba: imported where it is used)
 
@@ -459,8 +462,9 @@ def classify_against_cone(obj, model, base, mode, held=None):
     else:
         # The screen, a necessary condition of each mask, leaves the points that may be in C1
         # or C2 (1-20% with four fingers on the knight and the YCB drill, about 11% with
-        # three); the exact test meets only those, CLASSIFY_CALL at a time (one compiled
-        # shape). A point's masks do not depend on the points beside it.
+        # three); the exact test meets only those (with the polygon form, only those that
+        # `classes` leaves), CLASSIFY_CALL at a time, or one CLASSIFY_BLOCK when they fit (two
+        # compiled shapes). A point's masks do not depend on the points beside it.
         rows = np.flatnonzero(np.any([np.asarray(x)[:n_points] for x in screen], axis=0))
         if form is not None and u is None:
             # the compiled loop decides the points left against every facet, in float32, where
@@ -481,8 +485,8 @@ def classify_against_cone(obj, model, base, mode, held=None):
 def _restart_starts(keys, n_points, size):
     """What each restart draws from its (R, 2) key before its loop: a list of R (its first S,
     size contacts of n_points; the key of its replacements). One kernel for them all, R padded
-    to a power of two (a few compiled shapes): one eager split a restart had cost 0.26 ms, and
-    in a new process the first 100 took 0.96 s."""
+    to a power of two (a few compiled shapes): an eager split and a kernel call a restart had
+    taken 18-24 ms for 100, and 142-753 ms in a new process (against 0.2-0.3 and 47-55)."""
     keys = np.asarray(keys)
     padded = np.resize(keys, (bucket(len(keys)), keys.shape[1]))
     bases, steps = compilation.run(_starts_jit, padded, static=(n_points, size))

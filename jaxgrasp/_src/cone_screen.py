@@ -89,8 +89,8 @@ def classes(form, normals, rows):
     sure), each (R,) bool, the first three alg1._classify_cone's masks where `sure` (every
     value that decides them further than the rounding from CLASSIFY_TOL), to be computed
     exactly elsewhere where not (a point within 1e-5 of the largest wrench of the tolerance:
-    rare). In float64 on XLA the same test took 1.4 ms for 512 points and 128 facets, 6.7 ms
-    of a 13 ms restart of Algorithm 1 on the YCB drill."""
+    rare). 0.02-0.69 ms for 72-11,061 points on the YCB drill, where the float64 XLA test takes
+    0.24 ms a call of 512 points and 128 facets (timeit, one core)."""
     highest, best, worst = _extremes(form, normals, rows)
     margin = np.float32(form.rounding)
     sure = np.ones(len(rows), bool)
