@@ -104,19 +104,20 @@ def _extremes(form, normals, rows):
     max_e min_f n_f·w_e and min_e min_f n_f·w_e over the (F, 6) normals (rows None: every
     point)."""
     every = rows is None
-    rows = np.arange(form.n_points) if every else np.ascontiguousarray(rows, dtype=np.int64)
+    rows = np.zeros(0, np.int64) if every else np.ascontiguousarray(rows, dtype=np.int64)
+    n = form.n_points if every else len(rows)
     normals = np.ascontiguousarray(normals, dtype=np.float32)
-    out = np.empty((3, len(rows) + (-len(rows) % LANES)), np.float32)
-    _extremes_loop(form.coordinates, form.terms, normals, rows, every, out)
-    return out[0, : len(rows)], out[1, : len(rows)], out[2, : len(rows)]
+    out = np.empty((3, n + (-n % LANES)), np.float32)
+    _extremes_loop(form.coordinates, form.terms, normals, rows, n, every, out)
+    return out[0, :n], out[1, :n], out[2, :n]
 
 
 @numba.njit(cache=True)
-def _extremes_loop(coordinates, terms, normals, rows, every, out):
-    """_extremes' loop, LANES points a step (a step past the last row repeats its first), into
-    out (3, R') with R' the rows padded to whole steps; every: the rows are all the points, in
-    order, read as slices (the screen on the YCB drill: 0.59-0.61 ms, 0.63-0.66 through rows)."""
-    n = len(rows)
+def _extremes_loop(coordinates, terms, normals, rows, n, every, out):
+    """_extremes' loop over n points, LANES a step (a step past the last row repeats its first),
+    into out (3, n') with n' = n padded to whole steps; every: the points are the first n in
+    order, read as slices, and rows is not read (the screen on the YCB drill: 0.59-0.61 ms,
+    0.63-0.66 through rows)."""
     c0, c1, c2, c3 = terms[0, 0], terms[1, 0], terms[2, 0], terms[3, 0]
     c4, c5, c6, c7 = terms[4, 0], terms[5, 0], terms[6, 0], terms[7, 0]
     s0, s1, s2, s3 = terms[0, 1], terms[1, 1], terms[2, 1], terms[3, 1]

@@ -325,6 +325,13 @@ def _cone_candidates(w, u, s, vt, vectors, columns):
     V, K = vectors.shape[0], columns.shape[1]
     system = np.empty((3 * V, 3))  # each free parameter's column of N^T z
     normal = np.empty((3 * V, 6))  # its part of n
+    inverse = np.empty((9, 6))  # L^+'s columns, row by row of L
+    for r in range(9):
+        for c in range(6):
+            x = 0.0
+            for j in range(6):
+                x += vt[j, c] / s[j] * u[r, j]
+            inverse[r, c] = x
     for k in range(3):
         for v in range(V):
             for j in range(3):
@@ -335,10 +342,7 @@ def _cone_candidates(w, u, s, vt, vectors, columns):
             for c in range(6):
                 x = 0.0
                 for i in range(3):
-                    y = 0.0
-                    for j in range(6):
-                        y += vt[j, c] / s[j] * u[3 * k + i, j]
-                    x += vectors[v, i] * y
+                    x += vectors[v, i] * inverse[3 * k + i, c]
                 normal[k * V + v, c] = x
     cofactors = np.empty((K, 4))
     top = 0.0
