@@ -44,7 +44,9 @@ that everything runs: CI uses it and asserts nothing about time):
       process with the compiled kernels in a fresh persistent cache (filled by a process before
       it, whose peak, the compiler's included, is reported beside it). The same on the
       4,750-point knight gives the part that does not grow with the object (XLA's runtime,
-      numba's compiler): the difference is what the 330k points add.
+      numba's compiler; how much of it is pages of library files, RssFile): the difference is
+      what the 330k points add. Last, a process that runs Algorithm 1 on the small knight
+      before the object: the peak over the object is then Algorithm 1's own.
 Each workload runs in a fresh worker process, so that its peak memory is its own: "peak RSS" is
 the worker's resident-set high-water (resource.getrusage ru_maxrss) when the jaxgrasp timings
 end, before any reference runs (frictional Algorithms 1 and 2 from 32 restarts on run on helper
@@ -487,27 +489,43 @@ def peak_since_mib():
         return peak_rss_mib()
 
 
-def w9_once(args, small=False):
+def rss_file_mib():
+    """The resident pages mapped from files (RssFile: shared libraries' code and data, which the
+    kernel shares between processes and can read back from disk rather than swap), or 0."""
+    try:
+        with open("/proc/self/status") as f:
+            return int(next(x for x in f if x.startswith("RssFile:")).split()[1]) / 1024.0
+    except (OSError, StopIteration):
+        return 0.0
+
+
+def w9_once(args, small=False, started=False):
     """One W9 process: the peak RSS of Algorithm 1's first call over the RSS with the object
     loaded, with the persistent compilation cache on (as the command has it), then the timed
     calls. small: on the 4,750-point knight instead, whose peak is the part that does not grow
-    with the object (the libraries' start: XLA's runtime, numba's compiler and its loops)."""
+    with the object (the libraries' start: XLA's runtime, numba's compiler and its loops).
+    started: Algorithm 1 runs on the 4,750-point knight first, so that the peak on the object
+    is Algorithm 1's own, as in a notebook's or a sweep's process that has run it before."""
     import jaxgrasp as jg
 
     jg.enable_persistent_cache()
-    obj = jg.load_object("knight" if args.quick or small else subdivided_knight())
     model = jg.ContactModel(4, mu=0.5, cone_edges=8)
     restarts = 2 if args.quick else 16
-    loaded = settled_rss_mib()
+    if started:
+        jg.find_fc_grasps(jg.load_object("knight"), model, restarts=restarts, seed=0)
+    obj = jg.load_object("knight" if args.quick or small else subdivided_knight())
+    loaded, files = settled_rss_mib(), rss_file_mib()
     walls = []
     for i in range(1 + args.repeats):
         start = time.perf_counter()
         jg.find_fc_grasps(obj, model, restarts=restarts, seed=i)
         walls.append(time.perf_counter() - start)
         if i == 0:
-            over = peak_since_mib() - loaded
+            over, from_files = peak_since_mib() - loaded, rss_file_mib() - files
     row = grasps_row("W9", "Alg. 1", obj, model, restarts, walls)
-    return [dict(row, unit=None, over_object_mib=over, mean_final_q=None)]
+    return [
+        dict(row, unit=None, over_object_mib=over, from_files_mib=from_files, mean_final_q=None)
+    ]
 
 
 def w9(args):
@@ -515,10 +533,12 @@ def w9(args):
     compiles (its peak holds the compiler's memory), the second loads the compiled kernels, as a
     second run of the command does. Then the same on the 4,750-point knight: what the libraries'
     start costs whatever the object, so that the difference is what the object's 330k points
-    add. The row is the second large process, its phase naming the peaks."""
+    add. Last, one process that has run Algorithm 1 on the small knight before the object:
+    Algorithm 1's own peak, the libraries started. The row is the second large process, its
+    phase naming the peaks."""
     overs, rows = {}, {}
     with tempfile.TemporaryDirectory() as cache:
-        for name in ("W9-once", "W9-once", "W9-small", "W9-small"):
+        for name in ("W9-once", "W9-once", "W9-small", "W9-small", "W9-started"):
             got = run_worker(name, env=dict(os.environ, JAXGRASP_CACHE=cache))
             if got is None:
                 raise RuntimeError("a W9 process failed")
@@ -526,14 +546,18 @@ def w9(args):
             rows[name] = got["rows"][0]
     row = rows["W9-once"]
     (compiling, cached), small = overs["W9-once"], overs["W9-small"][1]
+    started, files = overs["W9-started"][0], rows["W9-small"]["from_files_mib"]
     log(
         f"  [W9] N={row['n_points']}: peak over the loaded object {compiling:.0f} MiB compiling, "
         f"{cached:.0f} MiB with the compiled kernels cached; {small:.0f} MiB on the 4,750-point "
-        f"knight (cached): the object's points add {cached - small:.0f} MiB"
+        f"knight (cached), {files:.0f} MiB of it pages of library files: the object's points "
+        f"add {cached - small:.0f} MiB; {started:.0f} MiB in a process that had run Algorithm 1 "
+        "on the small knight first (its own peak)"
     )
     phase = (
-        f"Alg. 1: peak +{cached:.0f} MiB over the object (+{compiling:.0f} compiling; "
-        f"+{small:.0f} at 4,750 points: {cached - small:+.0f} MiB from the points)"
+        f"Alg. 1: peak +{started:.0f} MiB over the object, libraries started; a new process "
+        f"+{cached:.0f} (+{compiling:.0f} compiling; +{small:.0f} at 4,750 points, "
+        f"{files:.0f} of them library files: {cached - small:+.0f} MiB from the points)"
     )
     return [
         dict(
@@ -541,6 +565,8 @@ def w9(args):
             phase=phase,
             over_object_compiling_mib=compiling,
             over_small_object_mib=small,
+            over_object_started_mib=started,
+            small_from_files_mib=files,
         )
     ]
 
@@ -975,6 +1001,7 @@ def worker(args):
         "W9": w9,
         "W9-once": w9_once,
         "W9-small": lambda args: w9_once(args, small=True),
+        "W9-started": lambda args: w9_once(args, started=True),
     }
     out = workers[args.worker](args)
     rows, scaling = out if isinstance(out, tuple) else (out, [])

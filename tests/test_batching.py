@@ -4,7 +4,11 @@ The helpers import the function by name, so the functions here are module-level.
 """
 
 import os
+import select
+import signal
+import threading
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -256,3 +260,73 @@ def test_a_kept_helper_serves_only_runs_with_its_cache(two_workers, tmp_path, mo
     assert in_helpers and all(f == str(tmp_path) and p not in old_pids for p, f in in_helpers)
     for helper in old:
         assert helper.process.wait(timeout=10) is not None
+
+
+def _square_where(x):
+    """(the thread it ran on, x squared), a little slowly, so that both workers take items."""
+    time.sleep(0.01)
+    return threading.current_thread(), x * x
+
+
+def _finishes(call):
+    """call() on a daemon thread, joined for up to a minute: a thread_map that waits on work that
+    nothing runs fails the test instead of hanging it. Returns call's result."""
+    out = []
+    thread = threading.Thread(target=lambda: out.append(call()), daemon=True)
+    thread.start()
+    thread.join(60)
+    assert not thread.is_alive(), "thread_map is waiting on items that nothing runs"
+    return out[0]
+
+
+def test_thread_map_keeps_the_order_on_the_same_threads_each_call(monkeypatch):
+    """The items come back in order, run on at most WORKERS threads other than this one, and a
+    second call runs on the same threads (new threads for each call had left the memory of
+    their malloc arenas resident, call after call)."""
+    monkeypatch.setattr(batching, "WORKERS", 2)
+    first = batching.thread_map(_square_where, range(8))
+    second = batching.thread_map(_square_where, range(8))
+    assert [v for _, v in first] == [v for _, v in second] == [x * x for x in range(8)]
+    threads = {id(t): t for t, _ in first}
+    assert 1 <= len(threads) <= 2 and threading.current_thread() not in threads.values()
+    assert all(any(t is kept for kept in threads.values()) for t, _ in second)
+
+
+def test_thread_map_inside_an_item_runs_on_the_items_thread(monkeypatch):
+    """A thread_map called from one of thread_map's items runs there, in order: on the pool it
+    would wait for threads that are all waiting for it."""
+    monkeypatch.setattr(batching, "WORKERS", 2)
+
+    def outer(x):
+        return threading.current_thread(), batching.thread_map(_square_where, range(x, x + 3))
+
+    out = _finishes(lambda: batching.thread_map(outer, range(4)))
+    for x, (thread, inner) in enumerate(out):
+        assert [v for _, v in inner] == [y * y for y in range(x, x + 3)]
+        assert all(t is thread for t, _ in inner)
+
+
+def test_thread_map_in_a_forked_child_runs_on_threads_of_its_own(monkeypatch):
+    """A child made by fork() inherits the pool but not its threads: its thread_map starts its
+    own instead of queueing items that nothing takes."""
+    monkeypatch.setattr(batching, "WORKERS", 2)
+    batching.thread_map(_square_where, range(4))  # this process's pool has threads
+    read, write = os.pipe()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # JAX's warning that fork() and threads mix badly
+        pid = os.fork()
+    if pid == 0:  # the child: the squares, or nothing if it hangs
+        try:
+            values = [v for _, v in batching.thread_map(_square_where, range(6))]
+            os.write(write, repr(values).encode())
+        finally:
+            os._exit(0)
+    os.close(write)
+    try:
+        ready, _, _ = select.select([read], [], [], 60)
+        got = os.read(read, 1000).decode() if ready else None
+    finally:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        os.close(read)
+    assert got == repr([x * x for x in range(6)])

@@ -64,25 +64,56 @@ def thread_map(fn, items):
 
     While the pool runs, BLAS (NumPy's OpenBLAS) is held to one thread: it otherwise starts a
     thread per core inside each of our threads, and two threads of the frictional Algorithm 2
-    then ran barely faster than one."""
+    then ran barely faster than one. A thread_map inside an item runs on its item's thread:
+    the cores are taken already (and the pool's threads, which it would wait for)."""
     items = list(items)
 
     def one(x):
-        with jax.enable_x64(True):
-            return fn(x)
-
-    if WORKERS == 1 or len(items) < 2:
-        return [one(x) for x in items]
-    with threadpoolctl.threadpool_limits(limits=1, user_api="blas"):
-        pool = concurrent.futures.ThreadPoolExecutor(WORKERS)
+        _ON_POOL.active = True
         try:
-            results = list(pool.map(one, items))
+            with jax.enable_x64(True):
+                return fn(x)
+        finally:
+            _ON_POOL.active = False
+
+    if WORKERS == 1 or len(items) < 2 or getattr(_ON_POOL, "active", False):
+        with jax.enable_x64(True):
+            return [fn(x) for x in items]
+    with threadpoolctl.threadpool_limits(limits=1, user_api="blas"):
+        futures = [_pool().submit(one, x) for x in items]
+        try:
+            return [future.result() for future in futures]
         except BaseException:
-            # Ctrl-C: drop the items not started rather than wait for all of them.
-            pool.shutdown(wait=False, cancel_futures=True)
+            # an item failed, or Ctrl-C: drop the items not started rather than wait for them
+            for future in futures:
+                future.cancel()
             raise
-        pool.shutdown(wait=True)
-        return results
+
+
+def _pool():
+    """The worker threads, started once per process (and per WORKERS, which tests change).
+
+    A pool of new threads for each call had left memory resident that no later call reused:
+    glibc's malloc gives threads arenas of their own, and the freed memory of those that ended
+    stayed with theirs. Ten calls of W9's Algorithm 1 (330k points) in one process left
+    38 MiB to 174 MiB resident over the loaded object, settled (malloc_trim), against
+    45 MiB to 70 MiB on these threads. A child made by fork() gets no threads: it starts its
+    own pool (the parent's would take work that nothing runs)."""
+    key = (os.getpid(), WORKERS)
+    with _POOL_LOCK:
+        if _POOL.get("key") != key:
+            if _POOL.get("key", (None,))[0] == key[0]:  # WORKERS changed: end the old threads
+                _POOL["pool"].shutdown(wait=False)
+            _POOL.update(
+                key=key,
+                pool=concurrent.futures.ThreadPoolExecutor(WORKERS, "jaxgrasp-worker"),
+            )
+        return _POOL["pool"]
+
+
+_POOL = {}
+_POOL_LOCK = threading.Lock()
+_ON_POOL = threading.local()  # .active: this thread is running one of thread_map's items
 
 
 def spread(fn, shared, items, done=lambda: None):
