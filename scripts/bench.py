@@ -46,7 +46,8 @@ that everything runs: CI uses it and asserts nothing about time):
       4,750-point knight gives the part that does not grow with the object (XLA's runtime,
       numba's compiler; how much of it is pages of library files, RssFile): the difference is
       what the 330k points add. Last, a process that runs Algorithm 1 on the small knight
-      before the object: the peak over the object is then Algorithm 1's own.
+      before the object: the peak over the object is then Algorithm 1's own, and what its
+      calls leave resident (settled) says whether memory stays put from call to call.
 Each workload runs in a fresh worker process, so that its peak memory is its own: "peak RSS" is
 the worker's resident-set high-water (resource.getrusage ru_maxrss) when the jaxgrasp timings
 end, before any reference runs (frictional Algorithms 1 and 2 from 32 restarts on run on helper
@@ -522,10 +523,10 @@ def w9_once(args, small=False, started=False):
         walls.append(time.perf_counter() - start)
         if i == 0:
             over, from_files = peak_since_mib() - loaded, rss_file_mib() - files
+    kept = settled_rss_mib() - loaded  # what the calls leave resident, settled
     row = grasps_row("W9", "Alg. 1", obj, model, restarts, walls)
-    return [
-        dict(row, unit=None, over_object_mib=over, from_files_mib=from_files, mean_final_q=None)
-    ]
+    extra = dict(over_object_mib=over, from_files_mib=from_files, kept_mib=kept)
+    return [dict(row, unit=None, mean_final_q=None, **extra)]
 
 
 def w9(args):
@@ -547,15 +548,18 @@ def w9(args):
     row = rows["W9-once"]
     (compiling, cached), small = overs["W9-once"], overs["W9-small"][1]
     started, files = overs["W9-started"][0], rows["W9-small"]["from_files_mib"]
+    kept = rows["W9-started"]["kept_mib"]
     log(
         f"  [W9] N={row['n_points']}: peak over the loaded object {compiling:.0f} MiB compiling, "
         f"{cached:.0f} MiB with the compiled kernels cached; {small:.0f} MiB on the 4,750-point "
         f"knight (cached), {files:.0f} MiB of it pages of library files: the object's points "
         f"add {cached - small:.0f} MiB; {started:.0f} MiB in a process that had run Algorithm 1 "
-        "on the small knight first (its own peak)"
+        f"on the small knight first (its own peak), {kept:.0f} MiB left resident after its "
+        f"{1 + args.repeats} calls (settled)"
     )
     phase = (
-        f"Alg. 1: peak +{started:.0f} MiB over the object, libraries started; a new process "
+        f"Alg. 1: peak +{started:.0f} MiB over the object, libraries started ({kept:.0f} kept "
+        f"after {1 + args.repeats} calls); a new process "
         f"+{cached:.0f} (+{compiling:.0f} compiling; +{small:.0f} at 4,750 points, "
         f"{files:.0f} of them library files: {cached - small:+.0f} MiB from the points)"
     )
@@ -566,6 +570,7 @@ def w9(args):
             over_object_compiling_mib=compiling,
             over_small_object_mib=small,
             over_object_started_mib=started,
+            kept_after_calls_mib=kept,
             small_from_files_mib=files,
         )
     ]
