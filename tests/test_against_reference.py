@@ -21,6 +21,8 @@ from reference import (
 )
 
 import jaxgrasp as jg
+from jaxgrasp._src import quality as quality_module
+from jaxgrasp._src.contact import object_wrenches
 from jaxgrasp._src.results import completion_grasps
 
 QRTOL = 1e-9  # qualities agree to this relative tolerance
@@ -397,3 +399,22 @@ def test_invariances(request, knight, which):
     perm = rng.permutation(model.fingers)
     assert_quality_close(jg.quality(knight, model, G[:, perm]), q, "permuted contacts")
     assert_quality_close(jg.quality(knight, model, G[:, ::-1]), q, "reversed contacts")
+
+
+@pytest.mark.parametrize("fingers,mu", [(3, 0.5), (4, 0.2)])
+def test_frictional_qualities_from_the_grasps_own_contacts_are_the_full_tables(knight, fingers, mu):
+    """Without a table, grasp_qualities builds the wrenches of the contacts its grasps use only;
+    the qualities are those of every point's table bit for bit, rows of -1 included (0), and a
+    contact shared by several grasps is the same row for each."""
+    model = jg.ContactModel(fingers=fingers, mu=mu, cone_edges=8)
+    rng = np.random.default_rng(7)
+    pool = rng.choice(knight.n_points, 12, replace=False)  # few contacts: many shared
+    grasps = np.stack([rng.choice(pool, fingers, replace=False) for _ in range(60)])
+    fc = jg.find_fc_grasps(knight, model, restarts=4, seed=1)
+    grasps = np.concatenate([grasps, fc.grasps[fc.found]])
+    grasps[::7] = -1
+    every_point = object_wrenches(knight, model)
+    full = quality_module.grasp_qualities(knight, model, grasps, every_point)
+    own = quality_module.grasp_qualities(knight, model, grasps)
+    assert np.array_equal(own, full)
+    assert np.all(own[::7] == 0) and np.sum(own > 0) >= 4

@@ -6,6 +6,7 @@ import os
 
 import numpy as np
 import pytest
+from reference import ref_quality
 
 import jaxgrasp as jg
 from jaxgrasp._src.results import completion_grasps
@@ -76,14 +77,17 @@ def test_any_number_of_fingers_finds_and_improves(knight, fingers, mu):
     assert np.all(jg.is_force_closure(knight, model, res.opt.grasps))
 
 
-def test_initial_best_starts_from_the_best_completion(knight):
-    model = jg.ContactModel(7)
-    res = jg.synthesize(knight, model, restarts=4, seed=3, initial="best")
-    for r in range(4):
+@pytest.mark.parametrize("fingers,mu", [(7, 0.0), (4, 0.2)])
+def test_initial_best_starts_from_the_best_completion(knight, fingers, mu):
+    """Algorithm 2 starts from each restart's best completion of S: its quality is the largest
+    of Qhull's over every completion (all restarts' completions go to one quality call)."""
+    model = jg.ContactModel(fingers, mu=mu, cone_edges=8)
+    res = jg.synthesize(knight, model, restarts=3, seed=3, initial="best", max_iter_opt=1)
+    assert res.fc.found.all()
+    for r in range(3):
         options = completion_grasps(res.fc.bases[r], res.fc.completions[r])
-        assert res.opt.initial_quality[r] == pytest.approx(
-            jg.quality(knight, model, options).max(), rel=1e-12
-        )
+        best = max(ref_quality(jg.grasp_wrenches(knight, model, g)) for g in options)
+        assert res.opt.initial_quality[r] == pytest.approx(best, rel=1e-9)
 
 
 def test_result_file(tmp_path, knight):

@@ -19,7 +19,12 @@ from numpy.typing import ArrayLike
 
 from jaxgrasp._src import batching, compilation
 from jaxgrasp._src.checks import check_grasps
-from jaxgrasp._src.contact import ContactModel, edge_directions, object_wrenches
+from jaxgrasp._src.contact import (
+    ContactModel,
+    edge_directions,
+    object_wrenches,
+    point_wrenches,
+)
 from jaxgrasp._src.hull import largest_ball
 from jaxgrasp._src.objects import GraspObject
 from jaxgrasp._src.sizes import SEPARATION_CALL, SIMPLEX_BLOCK, SIMPLEX_CALL, bucket
@@ -197,12 +202,22 @@ def prefetch_simplex_qualities(table):
 
 
 def grasp_qualities(obj, model, grasps, table=None):
-    """Qualities of validated (B, fingers) grasps; rows of -1 get 0. table: (N, m, 6) or None."""
-    table = object_wrenches(obj, model) if table is None else table
+    """Qualities of validated (B, fingers) grasps; rows of -1 get 0. table: (N, m, 6) or None.
+
+    Without a table, a frictional call builds the wrenches of the contacts its grasps use, not
+    of every point: ten grasps of the 330k-point knight (4 fingers, 8 edges) took 0.37 s and
+    284 MiB for the table of all of them. (Seven frictionless fingers keep every point's: their
+    kernel gathers from an (6, N) table, one compiled shape per object.)"""
     out = np.zeros(len(grasps))
     live = np.flatnonzero(grasps[:, 0] >= 0)
     if len(live) == 0:
         return out
+    if table is None and not model.simplex:
+        used, inverse = np.unique(grasps[live].ravel(), return_inverse=True)
+        table = point_wrenches(obj, model, used)  # the rows of object_wrenches, bit for bit
+        grasps = np.full(grasps.shape, -1, np.int64)
+        grasps[live] = inverse.reshape(len(live), -1)
+    table = object_wrenches(obj, model) if table is None else table
     if model.simplex:
         flat = jnp.asarray(np.ascontiguousarray(table[:, 0, :].T))
         chunk = SIMPLEX_CALL  # one compiled shape; chunks spread over threads

@@ -118,8 +118,16 @@ def synthesize(
 
 
 def _best_completions(obj, model, fc):
+    """Each restart's best completion of its S (the first of equal qualities). Every restart's
+    completions go to one grasp_qualities call, so that its hulls spread over the threads as one
+    batch: a call per restart took 4.74 s for 20 restarts of the knight with 4 fingers."""
     grasps = fc.grasps.copy()
-    for r in np.flatnonzero(fc.found):
-        options = completion_grasps(fc.bases[r], fc.completions[r])
-        grasps[r] = options[np.argmax(grasp_qualities(obj, model, options))]
+    found = np.flatnonzero(fc.found)
+    if len(found) == 0:
+        return grasps
+    options = [completion_grasps(fc.bases[r], fc.completions[r]) for r in found]
+    qualities = grasp_qualities(obj, model, np.concatenate(options))
+    ends = np.cumsum([len(o) for o in options])[:-1]
+    for r, choices, q in zip(found, options, np.split(qualities, ends)):
+        grasps[r] = choices[np.argmax(q)]
     return grasps
