@@ -22,6 +22,7 @@ from reference import (
 
 import jaxgrasp as jg
 from jaxgrasp._src import quality as quality_module
+from jaxgrasp._src.best_completion import best_completion
 from jaxgrasp._src.contact import object_wrenches
 from jaxgrasp._src.results import completion_grasps
 
@@ -418,3 +419,23 @@ def test_frictional_qualities_from_the_grasps_own_contacts_are_the_full_tables(k
     own = quality_module.grasp_qualities(knight, model, grasps)
     assert np.array_equal(own, full)
     assert np.all(own[::7] == 0) and np.sum(own > 0) >= 4
+
+
+@pytest.mark.parametrize(
+    "source,fingers,mu", [("box", 3, 0.5), ("box", 4, 1.0), ("knight", 3, 0.5), ("knight", 4, 0.2)]
+)
+def test_best_completion_is_the_best_of_every_completions_hull(source, fingers, mu):
+    """best_completion gives a hull to few completions, the others cut by their bounds: the
+    completion it picks is np.argmax over every completion's jg.quality (the first of equal
+    ones, bit for bit: the box's ties included), and Qhull's quality of it is the largest of
+    Qhull's over every completion."""
+    obj = jg.load_object(source)
+    model = jg.ContactModel(fingers=fingers, mu=mu, cone_edges=8)
+    fc = jg.find_fc_grasps(obj, model, restarts=3, seed=4)
+    every = table(obj, model)
+    for r in np.flatnonzero(fc.found):
+        options = completion_grasps(fc.bases[r], fc.completions[r])
+        pick = best_completion(obj, model, fc.bases[r], fc.completions[r])
+        assert pick == np.argmax(jg.quality(obj, model, options))
+        expected = np.array([ref_quality(every[g].reshape(-1, 6)) for g in options])
+        assert_quality_close(expected[pick], expected.max(), f"{source} restart {r}")

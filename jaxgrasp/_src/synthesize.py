@@ -9,6 +9,7 @@ import numpy as np
 from jaxgrasp._src import alg2, batching, compilation
 from jaxgrasp._src.alg1 import fc_possible_cached, find_fc_grasps
 from jaxgrasp._src.alg2 import optimize
+from jaxgrasp._src.best_completion import best_completion
 from jaxgrasp._src.checks import check_choice, check_count
 from jaxgrasp._src.contact import ContactModel
 from jaxgrasp._src.objects import GraspObject
@@ -118,13 +119,26 @@ def synthesize(
 
 
 def _best_completions(obj, model, fc):
-    """Each restart's best completion of its S (the first of equal qualities). Every restart's
-    completions go to one grasp_qualities call, so that its hulls spread over the threads as one
-    batch: a call per restart took 4.74 s for 20 restarts of the knight with 4 fingers."""
+    """Each restart's best completion of its S (the first of equal qualities). Seven
+    frictionless fingers: every completion's quality, all restarts' in one call (the simplex
+    kernel). Frictional: best_completion, a hull for the few completions whose bound can reach
+    the best (165 of 2,849 on the knight with 4 fingers), the restarts spread over the threads."""
     grasps = fc.grasps.copy()
     found = np.flatnonzero(fc.found)
     if len(found) == 0:
         return grasps
+    if model.simplex:
+        options = [completion_grasps(fc.bases[r], fc.completions[r]) for r in found]
+        qualities = grasp_qualities(obj, model, np.concatenate(options))
+        ends = np.cumsum([len(o) for o in options])[:-1]
+        picks = [int(np.argmax(q)) for q in np.split(qualities, ends)]
+    else:
+        picks = batching.thread_map(
+            lambda r: best_completion(obj, model, fc.bases[r], fc.completions[r]), found
+        )
+    for r, pick in zip(found, picks):
+        grasps[r] = completion_grasps(fc.bases[r], fc.completions[r][pick : pick + 1])[0]
+    return grasps
     options = [completion_grasps(fc.bases[r], fc.completions[r]) for r in found]
     qualities = grasp_qualities(obj, model, np.concatenate(options))
     ends = np.cumsum([len(o) for o in options])[:-1]
