@@ -139,9 +139,3 @@ def _best_completions(obj, model, fc):
     for r, pick in zip(found, picks):
         grasps[r] = completion_grasps(fc.bases[r], fc.completions[r][pick : pick + 1])[0]
     return grasps
-    options = [completion_grasps(fc.bases[r], fc.completions[r]) for r in found]
-    qualities = grasp_qualities(obj, model, np.concatenate(options))
-    ends = np.cumsum([len(o) for o in options])[:-1]
-    for r, choices, q in zip(found, options, np.split(qualities, ends)):
-        grasps[r] = choices[np.argmax(q)]
-    return grasps
