@@ -97,8 +97,9 @@ def _pool():
     glibc's malloc gives threads arenas of their own, and the freed memory of those that ended
     stayed with theirs. Ten calls of W9's Algorithm 1 (330k points) in one process left
     38 MiB to 174 MiB resident over the loaded object, settled (malloc_trim), against
-    45 MiB to 70 MiB on these threads. A child made by fork() gets no threads: it starts its
-    own pool (the parent's would take work that nothing runs)."""
+    48 MiB to 83 MiB on these threads (bench.py's W9 after ten calls: 163 against 66-72). A
+    child made by fork() gets no threads: it starts its own pool (the parent's would take work
+    that nothing runs)."""
     key = (os.getpid(), WORKERS)
     with _POOL_LOCK:
         if _POOL.get("key") != key:
