@@ -480,24 +480,25 @@ def settled_rss_mib():
     return current_rss_mib()
 
 
-def peak_since_mib():
-    """The RSS high-water since settled_rss_mib (VmHWM), or the process's (getrusage)."""
+def status_mib(field):
+    """A field of /proc/self/status (VmHWM, RssFile, ...) in MiB, or None (not Linux)."""
     try:
         with open("/proc/self/status") as f:
-            line = next(x for x in f if x.startswith("VmHWM:"))
-        return int(line.split()[1]) / 1024.0  # kB
+            return int(next(x for x in f if x.startswith(field + ":")).split()[1]) / 1024.0
     except (OSError, StopIteration):
-        return peak_rss_mib()
+        return None
+
+
+def peak_since_mib():
+    """The RSS high-water since settled_rss_mib (VmHWM), or the process's (getrusage)."""
+    peak = status_mib("VmHWM")
+    return peak_rss_mib() if peak is None else peak
 
 
 def rss_file_mib():
     """The resident pages mapped from files (RssFile: shared libraries' code and data, which the
     kernel shares between processes and can read back from disk rather than swap), or 0."""
-    try:
-        with open("/proc/self/status") as f:
-            return int(next(x for x in f if x.startswith("RssFile:")).split()[1]) / 1024.0
-    except (OSError, StopIteration):
-        return 0.0
+    return status_mib("RssFile") or 0.0
 
 
 def w9_once(args, small=False, started=False):

@@ -3,7 +3,7 @@
 All completions of one S share its n-1 contacts, so one hull bounds the others: for any unit
 direction u, the largest ball B(0, q) inside CH(S ∪ c) gives q <= h(u) = max(h_S(u), h_c(u)),
 the supports of S's and c's wrenches along u. The completions are taken in order of that bound,
-highest first; each hull's NEAREST_FACETS nearest facets become directions that lower the
+highest first; each hull's CUTS_PER_HULL nearest facets become directions that lower the
 bounds of the rest, and a completion whose bound is below the best quality found (by more than
 CUT_RTOL, far outside rounding) cannot be the best and gets no hull. On the knight (20 restarts)
 that left 165 hulls of 2,849 completions with 4 fingers (0.27 s against 4.06), 384 of 3,597
@@ -16,11 +16,8 @@ import numpy as np
 
 from jaxgrasp._src.contact import point_wrenches
 from jaxgrasp._src.hull import ball_radius, quality_hull
+from jaxgrasp._src.sizes import CUTS_PER_HULL
 from jaxgrasp._src.tolerances import CUT_RTOL
-
-# Facets of each hull whose normals bound the other completions: its nearest, which are where
-# a completion's ball would end.
-NEAREST_FACETS = 16
 
 
 def best_completion(obj, model, base, completions) -> int:
@@ -28,6 +25,8 @@ def best_completion(obj, model, base, completions) -> int:
     greatest largest-ball quality: np.argmax over every completion's jg.quality, bit for bit.
     A quality is never below 0, so a bound under 0 counts as 0 and nothing is cut while the best
     found is 0."""
+    from jaxgrasp._src.alg2_hull import _supports  # (numba: imported where it is used)
+
     rest = point_wrenches(obj, model, base).reshape(-1, 6)
     wrenches = point_wrenches(obj, model, completions)  # (C, m, 6)
     bound = np.full(len(completions), np.inf)
@@ -46,7 +45,7 @@ def best_completion(obj, model, base, completions) -> int:
         if h is None:
             continue
         eq = h.equations
-        normals = eq[np.argsort(eq[:, -1])[-NEAREST_FACETS:], :-1]  # offsets -d nearest 0
-        supports = np.maximum((rest @ normals.T).max(axis=0), (wrenches @ normals.T).max(axis=1))
+        normals = eq[np.argsort(eq[:, -1])[-CUTS_PER_HULL:], :-1]  # offsets -d nearest 0
+        supports = np.maximum((rest @ normals.T).max(axis=0), _supports(wrenches, normals))
         bound = np.minimum(bound, supports.min(axis=1))
     return int(np.flatnonzero(quality == quality.max())[0])
